@@ -127,3 +127,29 @@ class RigidMotion:
         out[a] = jnp.cos(ang) * r[a] - jnp.sin(ang) * r[b]
         out[b] = jnp.sin(ang) * r[a] + jnp.cos(ang) * r[b]
         return tuple(o + c for o, c in zip(out, self.center))
+
+
+@dataclass(frozen=True)
+class MovingBody:
+    """A rigid body: its shape ``sdf`` (an SDF above, in its position at t = 0) carried by
+    ``motion`` (:class:`RigidMotion`). ``spin_with_rpm`` makes the angular speed
+    ``Params.omega`` (traced) instead of ``motion.omega``; ``moves_shape`` is False for a body
+    whose shape is invariant under its own rotation (a drum wall), which skips the mapping."""
+
+    sdf: object
+    motion: RigidMotion
+    spin_with_rpm: bool = True
+    moves_shape: bool = True
+
+    def omega(self, params):
+        return params.omega if self.spin_with_rpm else self.motion.omega
+
+    def distance(self, x, t, params):
+        """Signed distance [m] at points ``x`` at time ``t`` [s]."""
+        if not self.moves_shape:
+            return self.sdf(x)
+        return self.sdf(self.motion.to_body(x, t, self.omega(params)))
+
+    def velocity(self, x, t, params):
+        """Body velocity [m/s] at ``x`` at ``t``, stacked on the last axis."""
+        return jnp.stack(self.motion.velocity_at(x, t, self.omega(params)), axis=-1)
