@@ -149,8 +149,10 @@ def constitutive(stress, L, dt, params, material: str):
         new = mat.elastic_trial(mat.jaumann_rotation(stress, W, dt), D * dt, K, G)
         zero = jnp.zeros(stress.shape[:-1], stress.dtype)
         return new, zero, zero
+    sigma_t = params.sigma_t if material == "mohr_coulomb" else None  # Drucker-Prager: its apex
     res = mat.stress_update(
-        stress, D, W, dt, params.E, params.nu, params.phi, params.psi, params.cohesion, yield_surface=material
+        stress, D, W, dt, params.E, params.nu, params.phi, params.psi, params.cohesion, sigma_t,
+        yield_surface=material,
     )
     return res.stress, res.deps_eq, mat.shear_rate(res.deps_p, dt)
 

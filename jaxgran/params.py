@@ -14,6 +14,8 @@ import numpy as np
 
 from .errors import require
 
+_UNBOUNDED = ("sigma_t",)  # fields that may be +inf (range checks still refuse NaN and -inf)
+
 
 class Params(eqx.Module):
     """Physical parameters, all traced leaves.
@@ -29,6 +31,7 @@ class Params(eqx.Module):
         E: Young's modulus [Pa]; nu: Poisson's ratio [-]; rho: bulk density [kg/m^3]
         phi: friction angle [deg]; psi: dilation angle [deg] (psi <= phi)
         cohesion: cohesion [Pa]; mu: Coulomb wall friction coefficient [-]
+        sigma_t: tension cut-off [Pa]; inf = the Mohr-Coulomb apex c cot(phi)
     Operation and prescribed kinematics:
         rpm: drum or rotation speed [rev/min]
         fill: filled fraction of the drum cross-section [-]
@@ -49,6 +52,7 @@ class Params(eqx.Module):
     phi: float = 20.0
     psi: float = 0.0
     cohesion: float = 0.0
+    sigma_t: float = float("inf")
     mu: float = 0.3
     rpm: float = 15.0
     fill: float = 0.4
@@ -70,6 +74,7 @@ class Params(eqx.Module):
             "phi": (lambda v: (v >= 0) & (v < 90), "0 <= phi < 90 [deg]"),
             "psi": (lambda v: v >= 0, "0 <= psi <= phi [deg]"),
             "cohesion": (lambda v: v >= 0, "cohesion >= 0 [Pa]"),
+            "sigma_t": (lambda v: v >= 0, "sigma_t >= 0 [Pa] (inf allowed)"),
             "mu": (lambda v: v >= 0, "mu >= 0 [-]"),
             "rpm": (lambda v: np.isfinite(v), "finite rpm [rev/min]"),
             "fill": (lambda v: (v > 0) & (v < 1), "0 < fill < 1 [-]"),
@@ -81,7 +86,8 @@ class Params(eqx.Module):
             value = getattr(self, name)
             if _is_concrete(value):
                 arr = np.asarray(value, dtype=float)
-                require(bool(np.all(np.isfinite(arr)) and np.all(ok(arr))), name, value, allowed)
+                defined = ~np.isnan(arr) if name in _UNBOUNDED else np.isfinite(arr)
+                require(bool(np.all(defined) and np.all(ok(arr))), name, value, allowed)
         if _is_concrete(self.psi) and _is_concrete(self.phi):
             require(bool(np.all(np.asarray(self.psi) <= np.asarray(self.phi))), "psi", self.psi,
                     f"psi <= phi = {self.phi} [deg]")

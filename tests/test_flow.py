@@ -1,4 +1,5 @@
-"""Lagrangian phase of the flow solver: element kinematics and A6 (elastic column)."""
+"""Lagrangian phase of the flow solver: element kinematics, A6 (elastic column), A7 (infinite slope)
+and the tension cut-off from Params."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +8,9 @@ import pytest
 
 import jaxgran as jg
 from jaxgran import flow
+from jaxgran import material as mat
 from jaxgran.grid import Grid
+from jaxgran.principal import principal_values
 
 E, NU, RHO, G = 1e6, 0.3, 1500.0, 9.81
 PARAMS = jg.Params(E=E, nu=NU, rho=RHO)
@@ -194,3 +197,41 @@ def test_grad_wrt_phi_through_2000_plastic_steps():
     fd = (f(20.0 + 1e-3) - f(20.0 - 1e-3)) / 2e-3
     assert np.isfinite(float(grad)) and float(grad) < 0
     np.testing.assert_allclose(grad, fd, rtol=1e-4)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tension_cutoff_from_params(dim):
+    """Params.sigma_t reaches the Mohr-Coulomb return: a finite value caps the largest principal
+    stress at sigma_t (Rankine); inf gives the apex c cot(phi), as the material's default."""
+    n = 4 if dim == 2 else 6
+    stress = jnp.zeros((3, n))  # tensile trials beyond a 500 Pa cut-off, and one far past the apex
+    stress = stress.at[0, :4].set([2e3, 100.0, -50.0, 300.0]).at[1, :3].set([800.0, 700.0, -2e3])
+    stress = stress.at[2, :3].set(5e3)
+    L, dt = jnp.zeros((3, dim, dim)), 1e-4
+    base = dict(E=E, nu=NU, rho=RHO, phi=30.0, psi=10.0, cohesion=1e3)
+    capped = flow.constitutive(stress, L, dt, jg.Params(**base, sigma_t=500.0), "mohr_coulomb")[0]
+    np.testing.assert_allclose(principal_values(capped)[:, 0], 500.0, rtol=1e-12)
+    apex = 1e3 / np.tan(np.deg2rad(30.0))
+    default = flow.constitutive(stress, L, dt, jg.Params(**base), "mohr_coulomb")[0]
+    D, W = mat.rate_and_spin(L)
+    old = mat.stress_update(stress, D, W, dt, E, NU, 30.0, 10.0, 1e3).stress  # sigma_t=None: the apex
+    np.testing.assert_array_equal(default, old)
+    assert float(principal_values(default)[:, 0].max()) <= apex * (1 + 1e-12)
+    np.testing.assert_allclose(principal_values(default)[2], apex, rtol=1e-12)
+    dp = [flow.constitutive(stress, L, dt, jg.Params(**base, sigma_t=s), "drucker_prager")[0]
+          for s in (500.0, np.inf)]
+    np.testing.assert_array_equal(dp[0], dp[1])  # Drucker-Prager has no cut-off of its own
+
+
+def test_grad_wrt_phi_finite_with_default_cutoff():
+    """d(returned stress)/d(phi) through Params is finite with sigma_t = inf (and finite) at plastic
+    shear, apex and cut-off states."""
+    stress = jnp.array([[-1e3, -2.5e4, -6e4, 0.0], [5e3, 5e3, 5e3, 0.0], [2e3, 100.0, -50.0, 300.0]])
+    L = jnp.zeros((3, 2, 2))
+    for cut in (np.inf, 500.0):
+        def total(phi, cut=cut):
+            params = jg.Params(E=E, nu=NU, rho=RHO, phi=phi, psi=5.0, cohesion=1e3, sigma_t=cut)
+            return flow.constitutive(stress, L, 1e-4, params, "mohr_coulomb")[0]
+
+        jac = jax.jacrev(total)(30.0)
+        assert bool(jnp.all(jnp.isfinite(jac))) and float(jnp.abs(jac[0]).max()) > 0

@@ -1,8 +1,11 @@
+import json
+
 import jax
 import jax.numpy as jnp
 import pytest
 
 import jaxgran as jg
+from jaxgran.io import params_json
 
 
 @pytest.mark.parametrize("field,value", [("chi", -0.1), ("fill", 1.2), ("fill", 0.0), ("d_p", 0.0),
@@ -51,3 +54,19 @@ def test_material_ranges(field, value):
 def test_dilation_not_above_friction():
     with pytest.raises(jg.ParameterError, match="psi"):
         jg.Params(phi=20.0, psi=25.0)
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan"), -float("inf")])
+def test_tension_cutoff_range(value):
+    with pytest.raises(jg.ParameterError) as e:
+        jg.Params(sigma_t=value)
+    assert e.value.field == "sigma_t" and "sigma_t" in str(e.value)
+
+
+def test_tension_cutoff_inf_by_default_and_through_json():
+    """sigma_t = inf (the apex) is the default; 0 and inf are allowed and survive params_json."""
+    assert float(jg.Params().sigma_t) == float("inf")
+    for value in (0.0, 250.0, float("inf")):
+        p = jg.Params(cohesion=1e3, sigma_t=value)
+        back = jg.Params(**json.loads(params_json(p)))
+        assert float(back.sigma_t) == value and back.to_dict() == p.to_dict()
