@@ -7,6 +7,7 @@ give the same saves.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -28,7 +29,8 @@ class Trajectory(eqx.Module):
     Attributes:
         t: save times [s], ``(n_saves,)``; evf: ``(n_saves, *grid.shape)``;
         conc: ``(n_saves, n_species, *grid.shape)``; final: the last State;
-        scene: the Scene (static).
+        scene: the Scene (static); flow: in scenes with the ``"flow"`` effect, the saved
+        :class:`jaxgran.flow.FlowState` fields with a leading save axis, else None.
     """
 
     t: jnp.ndarray
@@ -36,6 +38,7 @@ class Trajectory(eqx.Module):
     conc: jnp.ndarray
     final: State
     scene: object = eqx.field(static=True)
+    flow: object = None
 
 
 def plan(scene, t_end: float, save_every: float):
@@ -56,7 +59,10 @@ def setup(scene, params):
     """Kinematics and initial state of a run (pure in the params)."""
     dtype = scene.dtype
     kin = scene.flow.kinematics(params, scene.grid, dtype)
-    return kin, scene.initial.state(params, scene.grid, kin, dtype)
+    state = scene.initial.state(params, scene.grid, kin, dtype)
+    if "flow" in scene.effects:
+        state = dataclasses.replace(state, flow=scene.flow.initial(params, scene.grid, state.evf))
+    return kin, state
 
 
 def _advance(scene, state, params, kin, n_saves: int, steps: int, dt: float):
@@ -67,7 +73,7 @@ def _advance(scene, state, params, kin, n_saves: int, steps: int, dt: float):
     @jax.checkpoint
     def interval(s, _):
         s, _ = jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=steps)
-        return s, (s.t, s.evf, s.conc, s.substep_ratio)
+        return s, (s.t, s.evf, s.conc, s.substep_ratio, s.flow)
 
     return jax.lax.scan(interval, state, None, length=n_saves)
 
@@ -76,9 +82,10 @@ def simulate_pure(scene, params, t_end: float, save_every: float) -> Trajectory:
     """The whole run as one pure function of ``params`` (jit / grad / jvp / vmap friendly)."""
     n_saves, steps, dt = plan(scene, t_end, save_every)
     kin, s0 = setup(scene, params)
-    final, (t, evf, conc, _) = _advance(scene, s0, params, kin, n_saves, steps, dt)
+    final, (t, evf, conc, _, flow) = _advance(scene, s0, params, kin, n_saves, steps, dt)
     cat = lambda a, b: jnp.concatenate([a[None], b])  # noqa: E731
-    return Trajectory(cat(s0.t, t), cat(s0.evf, evf), cat(s0.conc, conc), final, scene)
+    return Trajectory(cat(s0.t, t), cat(s0.evf, evf), cat(s0.conc, conc), final, scene,
+                      jax.tree_util.tree_map(cat, s0.flow, flow))
 
 
 @partial(jax.jit, static_argnames=("scene", "n_saves", "steps", "dt"))
@@ -100,6 +107,12 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
         h = float(h)
         if np.isnan(h):
             raise ParameterError("kinematics", "NaN", f"finite velocities and shear rates ({effect})")
+        if effect == "flow":
+            if dt > h * (1 + 1e-9):
+                raise ParameterError("dt", dt, f"dt <= {h:.4g} s: the flow step's limit "
+                                     f"{scene.flow.safety:g} dx / c_p (elastic wave speed; lower dt, "
+                                     "or E for a softer material)")
+            continue
         need = float(np.ceil(dt / h)) if h > 0 else math.inf
         if need > cap:
             raise ParameterError(
@@ -128,28 +141,33 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
     chunk_saves = chunk_saves or max(1, math.ceil(n_saves / 10))
     writer = io.RunWriter(out, scene, params, resume=resume, step_plan=(steps, dt)) if out else None
     ts, evfs, concs = ([np.asarray(x)[None]] for x in (state.t, state.evf, state.conc))
+    flows = [_flow_series(state.flow, lambda x: np.asarray(x)[None])]
     done = 0
     if writer is not None and writer.n_saved > 0:
         done = min(writer.n_saved - 1, n_saves)  # a longer stored run is read up to t_end
         saved = writer.read()
         ts, evfs, concs = [saved["t"][: done + 1]], [saved["evf"][: done + 1]], [saved["conc"][: done + 1]]
+        flows = [{k: v[: done + 1] for k, v in saved["flow"].items()} if "flow" in saved else None]
         state = writer.state_at(done, state)
     elif writer is not None:
-        writer.append(ts[0], evfs[0], concs[0], np.asarray([0]))
+        writer.append(ts[0], evfs[0], concs[0], np.asarray([0]), flows[0])
     bar = Progress(n_saves, t_end, enabled=progress)
     bar.update(done)
     while done < n_saves:
         n = min(chunk_saves, n_saves - done)
-        new, (t, evf, conc, ratio) = _chunk(scene, state, params, kin, n, steps, dt)
+        new, (t, evf, conc, ratio, flow) = _chunk(scene, state, params, kin, n, steps, dt)
         t, evf, conc, ratio = map(np.asarray, (t, evf, conc, ratio))
-        good = _good_saves(evf, conc, ratio)
+        flow = _flow_series(flow, np.asarray)
+        good = _good_saves(evf, conc, ratio, flow)
         steps_done = (done + 1 + np.arange(n)) * steps
+        flow_good = None if flow is None else {k: v[:good] for k, v in flow.items()}
         if writer is not None and good > 0:
-            writer.append(t[:good], evf[:good], conc[:good], steps_done[:good])
-        ts.append(t[:good]), evfs.append(evf[:good]), concs.append(conc[:good])
+            writer.append(t[:good], evf[:good], conc[:good], steps_done[:good], flow_good)
+        ts.append(t[:good]), evfs.append(evf[:good]), concs.append(conc[:good]), flows.append(flow_good)
         if good < n:
             bar.close()
-            field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps)
+            field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps,
+                                      None if flow is None else {k: v[good] for k, v in flow.items()})
             raise InstabilityError(int(steps_done[good]), float(t[good]), field, detail)
         state = new
         done += n
@@ -157,22 +175,37 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
     bar.close()
     if writer is not None:
         writer.close()
+    saved_flow = None
+    if flows[0] is not None:
+        joined = {k: jnp.asarray(np.concatenate([f[k] for f in flows])) for k in flows[0]}
+        saved_flow = dataclasses.replace(state.flow, **joined)
     return Trajectory(jnp.asarray(np.concatenate(ts)), jnp.asarray(np.concatenate(evfs)),
-                      jnp.asarray(np.concatenate(concs)), state, scene)
+                      jnp.asarray(np.concatenate(concs)), state, scene, saved_flow)
 
 
-def _good_saves(evf, conc, ratio) -> int:
+def _flow_series(flow, convert):
+    """The flow fields of a state or of stacked saves as a dict of arrays (None without flow)."""
+    from .io import FLOW_FIELDS
+
+    return None if flow is None else {k: convert(getattr(flow, k)) for k in FLOW_FIELDS}
+
+
+def _good_saves(evf, conc, ratio, flow=None) -> int:
     ok = (np.isfinite(evf).reshape(len(evf), -1).all(1) & np.isfinite(conc).reshape(len(conc), -1).all(1)
           & (ratio <= 1.0))
+    if flow is not None:
+        for k in ("vel", "stress"):
+            ok &= np.isfinite(flow[k]).reshape(len(ok), -1).all(1)
     return int(np.argmin(ok)) if not ok.all() else len(ok)
 
 
-def _diagnose(evf, conc, ratio, cap):
-    if not np.isfinite(evf).all():
-        return "evf", f"non-finite in {np.count_nonzero(~np.isfinite(evf))} cells"
-    if not np.isfinite(conc).all():
-        return "conc", f"non-finite in {np.count_nonzero(~np.isfinite(conc))} cells"
-    return "substeps", f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap}"
+def _diagnose(evf, conc, ratio, cap, flow=None):
+    for name, value in (("evf", evf), ("conc", conc)) + tuple((flow or {}).items()):
+        bad = ~np.isfinite(value)
+        if bad.any():
+            where = np.argwhere(bad)[0].tolist()
+            return name, f"non-finite in {np.count_nonzero(bad)} entries, first at index {where}"
+    return "substeps", f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap} (or a flow step above its limit)"
 
 
 class Progress:

@@ -90,19 +90,22 @@ def _close(x, grid: Grid):
 
 
 @jax.named_call
-def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer"):
+def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer", solid=None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
         vel: nodal velocity [m/s] ``(*node_shape, dim)``; evf: ``shape``; fields: per-material
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
-            rho: material density [kg/m^3] (uniform).
+            rho: material density [kg/m^3] (uniform); solid: cells whose faces carry no flux
+            (walls of fixed shape), or None.
     Returns (vel, evf, fields).
     """
     ngrid = _node_grid(grid)
     mass_n = _distinct(nodal_mass(evf, rho, grid), grid)
     mom = mass_n[..., None] * _distinct(vel, grid)
     face_u = face_velocities(vel, grid)
+    if solid is not None:
+        face_u = [u * stencils.open_faces(solid, grid, a, u.dtype) for a, u in enumerate(face_u)]
     axes = list(range(grid.dim))
 
     def run(order):

@@ -96,18 +96,20 @@ SPLITS = ("left_right", "top_bottom", "mixed")
 class DrumBed:
     """The bed of a rolling drum (from its ``flow``), coloured by ``split``:
     ``"left_right"`` (c = 1 where x < drum axis, as the DEM reference colours red),
-    ``"top_bottom"`` (c = 1 above the axis) or ``"mixed"`` (c = ``c0`` everywhere)."""
+    ``"top_bottom"`` (c = 1 above the axis) or ``"mixed"`` (c = ``c0`` everywhere). The free
+    surface lies at ``params.repose`` or, with ``level``, horizontal (a drum at rest)."""
 
     flow: object
     split: str = "left_right"
     c0: float = 0.5
+    level: bool = False
 
     def __post_init__(self):
         require(self.split in SPLITS, "split", self.split, f"one of {SPLITS}")
         require(0 <= self.c0 <= 1, "c0", self.c0, "0 <= c0 <= 1 [-]")
 
     def state(self, params, grid: Grid, kin, dtype) -> State:
-        evf = self.flow.bed_evf(params, grid, dtype)
+        evf = self.flow.bed_evf(params.replace(repose=0.0) if self.level else params, grid, dtype)
         x, y = grid.cell_centers(dtype)[:2]
         cx, cy = self.flow.center
         if self.split == "left_right":

@@ -6,7 +6,10 @@ group ``fields`` with ``evf (n_saves, *grid)`` and ``conc (n_saves, n_species, *
 ``grid`` with attributes ``shape``, ``dx`` [m], ``origin`` [m], ``periodic`` and the dataset
 ``solid`` (walls and bodies, when the flow has them); group ``kinematics`` with the static
 prescribed flow, ``velocity (dim, *grid)`` [m/s] at cell centres and ``gamma_dot (*grid)``
-[1/s], when the flow has them.
+[1/s], when the flow has them; group ``flow`` (runs with the flow solver) with the series of
+:data:`FLOW_FIELDS`: nodal ``vel (n_saves, *nodes, dim)`` [m/s], cell ``stress (n_saves, *grid,
+4 or 6)`` [Pa], ``eps_p`` [-] and mass fraction ``m`` [-] per cell, nodal contact ``force`` on the
+bodies [N], and ``torque (n_saves, n_bodies)`` [N m] (2D: per unit depth).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from .state import State
 
 FORMAT = "jaxgran-run-1"
 SERIES = ("t", "step", "fields/evf", "fields/conc")
+FLOW_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque")
 
 
 def scene_json(scene) -> str:
@@ -79,7 +83,10 @@ class RunWriter:
                                    f"(steps per save, dt), this run asks for {plan_attr}")
             self._cut_to_complete_saves()
             return
-        self.f = h5py.File(self.path, "w")
+        try:
+            self.f = h5py.File(self.path, "w")
+        except OSError as e:
+            raise JaxgranError(f"cannot write run file {self.path}: {e}") from None
         a = self.f.attrs
         a["format"], a["jaxgran_version"], a["jax_version"] = FORMAT, _version(), jax.__version__
         a["scene"], a["params"] = scene_json(scene), params_json(params)
@@ -98,7 +105,7 @@ class RunWriter:
         flow = scene.flow
         if hasattr(flow, "solid"):
             self.f["grid"].create_dataset("solid", data=np.asarray(flow.solid(scene.grid), np.uint8))
-        if hasattr(flow, "kinematics"):
+        if hasattr(flow, "kinematics") and not getattr(flow, "dynamic", False):
             from .driver import _setup  # jitted and cached: the driver has just called it
 
             kin, _ = _setup(scene, params)
@@ -110,7 +117,10 @@ class RunWriter:
         """Cut every series to the saves all of them hold (a run killed inside an append)."""
         present = [name for name in SERIES if isinstance(self.f.get(name), h5py.Dataset)]
         n = min(self.f[name].shape[0] for name in present) if len(present) == len(SERIES) else 0
-        for name in present:
+        flow = [f"flow/{k}" for k in FLOW_FIELDS if isinstance(self.f.get(f"flow/{k}"), h5py.Dataset)]
+        if flow:
+            n = min([n] + [self.f[name].shape[0] for name in flow])
+        for name in present + flow:
             if self.f[name].shape[0] > n:
                 self.f[name].resize(n, axis=0)
 
@@ -128,8 +138,12 @@ class RunWriter:
         ds.resize(n + len(data), axis=0)
         ds[n:] = data
 
-    def append(self, t, evf, conc, step) -> None:
-        """Append saves (leading axis) and flush to disk."""
+    def append(self, t, evf, conc, step, flow=None) -> None:
+        """Append saves (leading axis) and flush to disk; ``flow``: a dict of the
+        :data:`FLOW_FIELDS` series, in runs with the flow solver. The flow series go first, so
+        a run killed inside an append has complete ``t`` only for complete saves."""
+        for name, data in (flow or {}).items():
+            self._extend(f"flow/{name}", np.asarray(data))
         self._extend("t", np.asarray(t))
         self._extend("step", np.asarray(step, np.int64))
         self._extend("fields/evf", np.asarray(evf))
@@ -137,16 +151,24 @@ class RunWriter:
         self.f.flush()
 
     def read(self) -> dict:
-        return {"t": self.f["t"][:], "evf": self.f["fields/evf"][:], "conc": self.f["fields/conc"][:]}
+        out = {"t": self.f["t"][:], "evf": self.f["fields/evf"][:], "conc": self.f["fields/conc"][:]}
+        if "flow" in self.f:
+            out["flow"] = {k: self.f[f"flow/{k}"][:] for k in FLOW_FIELDS}
+        return out
 
     def state_at(self, i: int, like: State) -> State:
         """The State at save ``i``, with the dtypes of ``like``."""
+        flow = like.flow
+        if flow is not None:
+            flow = dataclasses.replace(flow, **{k: np.asarray(self.f[f"flow/{k}"][i], getattr(flow, k).dtype)
+                                                for k in FLOW_FIELDS})
         return State(
             t=np.asarray(self.f["t"][i], like.t.dtype),
             step=np.asarray(self.f["step"][i], like.step.dtype),
             evf=np.asarray(self.f["fields/evf"][i], like.evf.dtype),
             conc=np.asarray(self.f["fields/conc"][i], like.conc.dtype),
             substep_ratio=np.zeros((), like.substep_ratio.dtype),
+            flow=flow,
         )
 
     def close(self) -> None:
@@ -205,9 +227,15 @@ class SavedRun:
 
 
 def _attr(f, key: str):
-    """A string attribute (h5py may hand back bytes), or ``None``."""
-    value = f.attrs.get(key)
-    return value.decode() if isinstance(value, bytes) else value
+    """A string attribute (h5py may hand back bytes), or ``None`` where it is missing, unreadable
+    or not a string."""
+    try:
+        value = f.attrs.get(key)
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return value if isinstance(value, str) else None
 
 
 def _bad(path: str, what: str) -> JaxgranError:
@@ -248,7 +276,7 @@ def _grid(f, path: str) -> Grid:
             tuple(float(v) for v in np.atleast_1d(g.attrs["origin"])),
             tuple(bool(v) for v in np.atleast_1d(g.attrs["periodic"])),
         )
-    except (TypeError, ValueError, JaxgranError) as e:
+    except (OSError, OverflowError, TypeError, ValueError, JaxgranError) as e:
         raise _bad(path, f"grid attributes unreadable: {e}") from None
 
 
@@ -260,6 +288,8 @@ def _json(f, key: str, path: str) -> dict:
         value = json.loads(text)
     except json.JSONDecodeError as e:
         raise _bad(path, f"attribute '{key}' is not JSON: {e}") from None
+    except RecursionError:
+        raise _bad(path, f"attribute '{key}' is JSON nested too deeply") from None
     if not isinstance(value, dict):
         raise _bad(path, f"attribute '{key}' is not a JSON object")
     return value
@@ -310,11 +340,12 @@ def saved_times(path) -> np.ndarray:
     """Save times [s] of the complete saves of a run file (what a resume continues from)."""
     try:
         with h5py.File(os.fspath(path), "r") as f:
-            present = [f[name].shape[0] for name in SERIES if isinstance(f.get(name), h5py.Dataset)]
+            present = [f[name].shape[0] for name in SERIES
+                       if isinstance(f.get(name), h5py.Dataset) and f[name].ndim >= 1]
             n = min(present) if len(present) == len(SERIES) else 0
-            return np.asarray(f["t"][:n]) if n else np.zeros(0)
-    except OSError as e:
-        raise JaxgranError(f"cannot open run file {path}: {e}") from None
+            return np.asarray(f["t"][:n], float) if n else np.zeros(0)
+    except (OSError, TypeError, ValueError) as e:
+        raise JaxgranError(f"cannot read run file {path}: {e}") from None
 
 
 def load(path, *, as_trajectory: bool = False):
@@ -330,6 +361,8 @@ def load(path, *, as_trajectory: bool = False):
         JaxgranError: the file cannot be opened, is not a jaxgran run file, misses a dataset,
             holds one of the wrong type or shape, or stopped in the middle of a save.
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise JaxgranError(f"a run file is a path, not {type(path).__name__}")
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise JaxgranError(f"cannot open run file {path}: no such file")
@@ -352,7 +385,7 @@ def load(path, *, as_trajectory: bool = False):
             str(info.get("precision", data["evf"].dtype.name)),
             info,
         )
-    except (TypeError, ValueError) as e:
+    except (OverflowError, TypeError, ValueError) as e:
         raise _bad(path, f"scene attribute unreadable: {e}") from None
     keep = {k: data[k] for k in ("t", "step", "evf", "conc", "params", "solid", "kinematics", "attrs")}
     return SavedRun(path=path, scene=scene, **keep)

@@ -11,7 +11,10 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 
-from .errors import ParameterError, require
+from .bodies import Circle, Complement, MovingBody, RigidMotion
+from .errors import ParameterError, is_number, require
+from .flow import stable_dt
+from .granular import GranularFlow
 from .grid import Grid
 from .initial import DrumBed, GaussianPulse, SlottedDisk, Uniform
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
@@ -49,12 +52,18 @@ class Scene:
 
     def __post_init__(self):
         object.__setattr__(self, "effects", tuple(self.effects))
+        dynamic = getattr(self.flow, "dynamic", False)
+        require(("flow" in self.effects) == dynamic, "effects", self.effects,
+                "'flow' exactly when the scene's flow is a GranularFlow")
+        if dynamic:
+            require(self.effects[0] == "flow", "effects", self.effects, "'flow' first")
+            self.flow.check(self.grid)
         for e in self.effects:
             require(e in EFFECTS, "effects", self.effects, f"effects from {EFFECTS}")
         require(len(set(self.effects)) == len(self.effects), "effects", self.effects,
                 "each effect at most once")
         require(len(self.effects) >= 1, "effects", self.effects, "at least one effect")
-        require(self.dt > 0, "dt", self.dt, "dt > 0 [s]")
+        require(is_number(self.dt) and self.dt > 0, "dt", self.dt, "finite dt > 0 [s]")
         require(0 <= self.up_axis < self.grid.dim, "up_axis", self.up_axis,
                 f"0 <= up_axis < {self.grid.dim}")
         require(self.precision in PRECISIONS, "precision", self.precision, f"one of {PRECISIONS}")
@@ -75,7 +84,11 @@ def pulse(dim: int = 1, dx: float = 0.02, half_width: float = 1.0, t0: float = 1
           dt: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
     """A1: Gaussian pulse diffusing in a box [-half_width, half_width]^dim [m] with zero-flux
     walls; D = chi * shear_rate * d_p^2 from the params; the pulse was released ``t0`` [s] ago."""
-    require(dim in (1, 2, 3), "dim", dim, "1, 2 or 3")
+    require(is_number(dim, integer=True) and dim in (1, 2, 3), "dim", dim, "1, 2 or 3")
+    require(is_number(half_width) and half_width > 0, "half_width", half_width, "half_width > 0 [m]")
+    require(is_number(dx) and dx > 0 and 2 * half_width / dx < 2 ** (31 / dim), "dx", dx,
+            f"dx > 0 [m], and under 2^31 cells: dx > {2 * half_width / 2 ** (31 / dim):.3g} m")
+    require(is_number(t0) and 0 < t0 <= 1e100, "t0", t0, "0 < t0 <= 1e100 [s]")
     grid = Grid.box([-half_width] * dim, [half_width] * dim, dx)
     scale = (4 * 3.141592653589793 * 1e-3 * t0) ** (dim / 2)  # peak 1 at D = 1e-3 m^2/s
     initial = GaussianPulse(center=(0.0,) * dim, t0=t0, scale=scale)
@@ -87,7 +100,8 @@ def zalesak(n: int = 100, limiter: str = "vanleer", dt: float = 0.01,
             precision: str = "float32") -> Scene:
     """A2: Zalesak's slotted disk in the unit square, turned rigidly about the centre at
     ``params.rpm`` (60 rpm: one turn per second)."""
-    require(n >= 20, "n", n, "n >= 20 cells per side")
+    require(is_number(n, integer=True) and 20 <= n <= 46340, "n", n,
+            "an integer 20 <= n <= 46340 cells per side (n^2 < 2^31 cells)")
     grid = Grid((n, n), 1.0 / n)
     flow = SolidRotation(center=(0.5, 0.5), radius=0.5)
     initial = SlottedDisk(center=(0.5, 0.75), radius=0.15, slot_width=0.05, slot_top=0.85)
@@ -100,7 +114,9 @@ def sheared_layer(height: float = 0.05, dx: float = 1e-3, dt: float = 0.05,
     """A3: a layer of height ``height`` [m] in uniform simple shear at ``params.shear_rate``
     (periodic along x, zero-flux walls top and bottom), initially mixed at c = 0.5, with
     percolation and diffusion (convection along x would leave the x-uniform layer unchanged)."""
-    require(height / dx >= 8, "dx", dx, f"dx <= height / 8 = {height / 8:g} m")
+    require(is_number(height) and height > 0, "height", height, "height > 0 [m]")
+    require(is_number(dx) and dx > 0 and 8 <= height / dx < 2**29, "dx", dx,
+            f"dx <= height / 8 = {height / 8:g} m, and under 2^31 cells: dx > {height / 2**29:.3g} m")
     grid = Grid((4, int(round(height / dx))), dx, periodic=(True, False))
     return Scene("sheared_layer", grid, SimpleShear(0, 1), Uniform(c0=0.5),
                  ("percolation", "diffusion"), dt,
@@ -112,7 +128,14 @@ def cahn_hilliard_box(n: int = 64, length: float = 0.064, dim: int = 1, amplitud
                       precision: str = "float32") -> Scene:
     """A4: periodic box of side ``length`` [m] at c = 0.5 plus a cosine mode (and noise), with
     the Cahn-Hilliard term only; the shear rate is ``params.shear_rate``."""
-    require(dim in (1, 2), "dim", dim, "1 or 2")
+    require(is_number(dim, integer=True) and dim in (1, 2), "dim", dim, "1 or 2")
+    require(is_number(n, integer=True) and 1 <= n and int(n) ** dim < 2**31, "n", n,
+            "an integer n >= 1 cells per side, n^dim < 2^31 cells")
+    require(is_number(length) and length > 0, "length", length, "length > 0 [m]")
+    require(is_number(mode, integer=True) and mode >= 0, "mode", mode, "an integer mode >= 0 [-]")
+    require(is_number(noise) and 0 <= noise < 0.5, "noise", noise, "0 <= noise < 0.5 [-]")
+    require(is_number(amplitude) and abs(amplitude) + noise < 0.5, "amplitude", amplitude,
+            f"|amplitude| < 0.5 - noise = {0.5 - noise:g} [-], so that 0 < c < 1")
     grid = Grid((n,) * dim, length / n, periodic=(True,) * dim)
     initial = Uniform(c0=0.5, amplitude=amplitude, mode=mode, noise=noise)
     return Scene("cahn_hilliard", grid, Still(), initial, ("cahn_hilliard",), dt,
@@ -126,14 +149,43 @@ def prescribed_drum(diameter: float = 0.07, dx: float = 1.5e-3,
     """Rotating drum in the rolling regime with the prescribed flow of :class:`RollingDrum`
     (speed, fill, dynamic angle and layer depth from the params), quasi-2D, or 3D with an axial
     ``length`` [m] (periodic along the axis)."""
-    require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
-    require(diameter / dx >= 12, "dx", dx, f"dx <= diameter / 12 = {diameter / 12:g} m")
+    require(is_number(diameter) and diameter > 0, "diameter", diameter, "diameter > 0 [m]")
+    require(is_number(dx) and dx > 0 and 12 <= diameter / dx <= 46000, "dx", dx,
+            f"diameter / 46000 <= dx <= diameter / 12 = {diameter / 12:g} m")
+    require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
     r = 0.5 * diameter + dx
     if length is None:
         grid = Grid.box([-r, -r], [r, r], dx)
     else:
-        require(length >= 2 * dx, "length", length, f"length >= 2 dx = {2 * dx:g} m")
+        require(is_number(length) and 2 * dx <= length and (diameter / dx + 2) ** 2 * length / dx < 2**31,
+                "length", length, f"length >= 2 dx = {2 * dx:g} m, and under 2^31 cells")
         grid = Grid.box([-r, -r, 0.0], [r, r, length], dx, periodic=(False, False, True))
     flow = RollingDrum(diameter)
     return Scene("prescribed_drum", grid, flow, DrumBed(flow, split), tuple(effects), dt,
+                 _scheme(scheme), up_axis=1, precision=precision)
+
+
+def _flow_dt(dx: float, safety: float, E: float = 1e6, nu: float = 0.3, rho: float = 930.0) -> float:
+    """A flow step [s] 0.9 times the elastic limit for the default material (a stiffer
+    material in the params is refused before the run with the dt it needs)."""
+    return 0.9 * float(stable_dt(E, nu, rho, dx, safety))
+
+
+def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection", "diffusion"),
+         split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
+         safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
+         precision: str = "float32") -> Scene:
+    """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
+    with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
+    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit at E = 1 MPa."""
+    require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
+    require(diameter / dx >= 12, "dx", dx, f"dx <= diameter / 12 = {diameter / 12:g} m")
+    r = 0.5 * diameter + 2 * dx
+    grid = Grid.box([-r, -r], [r, r], dx)
+    wall = MovingBody(Complement(Circle((0.0, 0.0), 0.5 * diameter)), RigidMotion((0.0, 0.0)),
+                      moves_shape=False)
+    flow = GranularFlow(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
+                        hourglass=hourglass)
+    bed = DrumBed(RollingDrum(diameter), split, level=True)
+    return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety),
                  _scheme(scheme), up_axis=1, precision=precision)

@@ -17,6 +17,8 @@ class State(eqx.Module):
             a concentration is the species' share of the material in the cell.
         substep_ratio: largest ratio, over the operators of the last step, of the sub-steps a
             stability limit asked for to the sub-steps allowed (``> 1`` means unstable).
+        flow: the flow solver's fields (:class:`jaxgran.flow.FlowState`) in scenes with the
+            ``"flow"`` effect, else None.
     """
 
     t: jnp.ndarray
@@ -24,9 +26,10 @@ class State(eqx.Module):
     evf: jnp.ndarray
     conc: jnp.ndarray
     substep_ratio: jnp.ndarray
+    flow: object = None
 
     @classmethod
-    def create(cls, evf, conc, t=0.0) -> State:
+    def create(cls, evf, conc, t=0.0, flow=None) -> State:
         evf = jnp.asarray(evf)
         conc = jnp.asarray(conc, evf.dtype)
         if conc.ndim == evf.ndim:
@@ -37,6 +40,7 @@ class State(eqx.Module):
             evf=evf,
             conc=conc,
             substep_ratio=jnp.asarray(0.0, evf.dtype),
+            flow=flow,
         )
 
 

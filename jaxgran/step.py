@@ -6,13 +6,15 @@ own sub-steps from its own stability limit.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 
 from .cahn_hilliard import cahn_hilliard, cahn_hilliard_dt
 from .remap import convection, convection_dt
 from .transport import diffusion, diffusion_dt, diffusivity, percolation, percolation_dt
 
-EFFECTS = ("convection", "diffusion", "percolation", "cahn_hilliard")
+EFFECTS = ("flow", "convection", "diffusion", "percolation", "cahn_hilliard")
 
 
 def _convection(scene, state, params, kin, dt):
@@ -61,11 +63,14 @@ _OPERATORS = {
 
 
 def stable_substeps(scene, state, params, kin) -> dict:
-    """Largest stable sub-step [s] of every effect of the scene, for the current state."""
+    """Largest stable sub-step [s] of every effect of the scene, for the current state
+    (``"flow"``: the flow step itself, which is not sub-stepped)."""
     s, g = scene.scheme, scene.grid
     out = {}
     for effect in scene.effects:
-        if effect == "convection":
+        if effect == "flow":
+            out[effect] = scene.flow.dt_limit(params, g)
+        elif effect == "convection":
             out[effect] = convection_dt(kin, g, s.cfl)
         elif effect == "diffusion":
             out[effect] = diffusion_dt(diffusivity(kin.gamma_dot, params.chi, params.d_p), g,
@@ -84,20 +89,40 @@ def compose(scene):
     Lie splitting applies the effects in the listed order over ``dt``; Strang splitting applies
     all but the last over ``dt / 2``, the last over ``dt``, then the others in reverse over
     ``dt / 2`` (second order in ``dt``; list the costliest effect last).
+
+    With ``"flow"`` (always first) the step starts with the flow solver's Lagrangian phase and
+    body contact, whose kinematics replace ``kin`` for the rest of the step; ``"convection"`` is
+    then the flow's remap of the material and all its fields, and the transport operators see
+    the conserved mass fraction ``flow.m`` as the material amount. Flow steps are split with
+    Lie: the elastic wave limits their ``dt`` far below any transport limit.
     """
-    ops = [_OPERATORS[e] for e in scene.effects]
-    if scene.scheme.splitting == "lie" or len(ops) == 1:
-        plan = [(op, 1.0) for op in ops]
+    coupled = "flow" in scene.effects
+    effects = [e for e in scene.effects if e != "flow"]
+    ops = [_OPERATORS[e] for e in effects]
+    if coupled or scene.scheme.splitting == "lie" or len(ops) == 1:
+        plan = [(e, op, 1.0) for e, op in zip(effects, ops)]
     else:
-        plan = [(op, 0.5) for op in ops[:-1]] + [(ops[-1], 1.0)] + [(op, 0.5) for op in ops[-2::-1]]
+        plan = ([(e, op, 0.5) for e, op in zip(effects[:-1], ops[:-1])] + [(effects[-1], ops[-1], 1.0)]
+                + [(e, op, 0.5) for e, op in zip(effects[-2::-1], ops[-2::-1])])
+    s = scene.scheme
 
     def step(state, params, kin, dt):
         worst = jnp.zeros((), state.evf.dtype)
-        for op, frac in plan:
-            evf, conc, ratio = op(scene, state, params, kin, frac * dt)
-            state = type(state)(state.t, state.step, evf, conc, state.substep_ratio)
+        if coupled:
+            flow, kin = scene.flow.lagrangian(state.flow, state.evf, params, scene.grid, state.t, dt)
+            state = dataclasses.replace(state, flow=flow)
+            worst = jnp.maximum(worst, (dt / scene.flow.dt_limit(params, scene.grid)).astype(worst.dtype))
+        for effect, op, frac in plan:
+            if coupled and effect == "convection":
+                state, ratio = scene.flow.remap(state, params, kin, scene.grid, frac * dt, s.limiter, s.cfl)
+            elif coupled:
+                _, conc, ratio = op(scene, dataclasses.replace(state, evf=state.flow.m), params, kin, frac * dt)
+                state = dataclasses.replace(state, conc=conc)
+            else:
+                evf, conc, ratio = op(scene, state, params, kin, frac * dt)
+                state = dataclasses.replace(state, evf=evf, conc=conc)
             worst = jnp.maximum(worst, ratio.astype(worst.dtype))
         t = (state.t + dt).astype(state.t.dtype)
-        return type(state)(t, state.step + 1, state.evf, state.conc, worst)
+        return dataclasses.replace(state, t=t, step=state.step + 1, substep_ratio=worst)
 
     return step

@@ -1,0 +1,168 @@
+"""The granular bulk as a flowing continuum: the flow of a scene that the flow solver computes.
+
+:class:`GranularFlow` sits in ``Scene.flow`` where a prescribed flow would, and carries what the
+solver needs that is static: the rigid bodies (drum walls, blades), gravity, the grid-boundary
+condition, the constitutive law and its numerical choices. Each step it runs the Lagrangian
+phase (:func:`jaxgran.flow.lagrangian_step`), then contact with every body
+(:func:`jaxgran.contact.apply_contact`), and hands the transport operators the kinematics of
+that step: face velocities averaged from the nodes and the plastic shear rate. The remap
+(:func:`remap`) carries the material, its stress and plastic strain, the concentrations and
+the nodal momentum back to the grid; it is the scene's ``"convection"`` effect.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import contact
+from .eulerian import face_velocities, remap_step
+from .errors import require
+from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt
+from .grid import Grid, solid_cells
+from .remap import convection_dt
+from .state import Kinematics
+
+WALLS = ("slip", "stick")
+VOID = 1e-3  # cells with less material (mass fraction m) carry no stress: loose grains
+
+
+@dataclass(frozen=True)
+class GranularFlow:
+    """Flow computed by the Eulerian elastoplastic solver.
+
+    Args:
+        bodies: rigid bodies (:class:`jaxgran.bodies.MovingBody`) in contact with the material
+            with Coulomb friction ``Params.mu``.
+        gravity: acceleration [m/s^2], one entry per grid axis.
+        material: ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"elastic"``.
+        walls: the grid's own boundary (non-periodic axes): ``"slip"`` holds the normal
+            velocity at zero, ``"stick"`` every component.
+        hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
+            removed per step [-] (0 for dynamics).
+        safety: the flow step must satisfy ``dt <= safety dx / c_p`` (elastic wave speed).
+        geostatic: start from the at-rest stress of the bed (vertical stress ``-rho g depth``,
+            horizontal ``K0`` times it with Jaky's ``K0 = 1 - sin(phi)``) instead of zero.
+    """
+
+    bodies: tuple = ()
+    gravity: tuple = (0.0, -9.81)
+    material: str = "mohr_coulomb"
+    walls: str = "slip"
+    hourglass: float = 0.05
+    damping: float = 0.0
+    safety: float = 0.5
+    geostatic: bool = True
+    dynamic: ClassVar[bool] = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "bodies", tuple(self.bodies))
+        object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+        require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
+        require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
+        require(self.hourglass >= 0, "hourglass", self.hourglass, "hourglass >= 0 [-]")
+        require(0 <= self.damping < 1, "damping", self.damping, "0 <= damping < 1 [-]")
+        require(0 < self.safety <= 1, "safety", self.safety, "0 < safety <= 1 [-]")
+
+    def check(self, grid: Grid) -> None:
+        """Refuse a flow that does not fit ``grid``."""
+        require(len(self.gravity) == grid.dim, "gravity", self.gravity, f"{grid.dim} components [m/s^2]")
+
+    def solid(self, grid: Grid):
+        """Cells inside a body of fixed shape (walls); their faces carry no flux. Moving
+        blades act through contact only."""
+        out = jnp.zeros(grid.shape, bool)
+        for body in self.bodies:
+            if not body.moves_shape:
+                out = out | solid_cells(grid, body.sdf)
+        return out
+
+    def kinematics(self, params, grid: Grid, dtype) -> Kinematics:
+        """The kinematics before the first step: at rest."""
+        zero = tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim))
+        return Kinematics(zero, jnp.zeros(grid.shape, dtype), self.solid(grid))
+
+    def fixed(self, grid: Grid) -> np.ndarray:
+        """Velocity components held at zero on the grid boundary, ``(*node_shape, dim)``."""
+        out = np.zeros(grid.node_shape + (grid.dim,), bool)
+        for a in range(grid.dim):
+            if grid.periodic[a]:
+                continue
+            for end in (0, grid.shape[a]):
+                idx = [slice(None)] * grid.dim
+                idx[a] = end
+                if self.walls == "stick":
+                    out[tuple(idx)] = True
+                else:
+                    out[tuple(idx) + (a,)] = True
+        return out
+
+    def up_axis(self) -> int:
+        return int(np.argmax(np.abs(self.gravity)))
+
+    def initial(self, params, grid: Grid, evf) -> FlowState:
+        """At rest, mass fraction ``m = evf``, and the geostatic stress if asked for."""
+        flow = FlowState.at_rest(grid, evf.dtype)
+        stress = flow.stress
+        if self.geostatic:
+            up = self.up_axis()
+            g = abs(self.gravity[up])
+            above = jnp.flip(jnp.cumsum(jnp.flip(evf, up), up), up) - 0.5 * evf
+            sv = -params.rho * g * grid.dx * above * (evf > 0)
+            k0 = 1.0 - jnp.sin(jnp.deg2rad(params.phi)) if self.material != "elastic" else (
+                params.nu / (1.0 - params.nu))
+            normal = [k0 * sv] * 3
+            normal[up] = sv
+            shear = [jnp.zeros_like(sv)] * (1 if grid.dim == 2 else 3)
+            stress = jnp.stack(normal + shear, axis=-1).astype(evf.dtype)
+        n = len(self.bodies)
+        return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
+                                   torque=jnp.zeros((n,), evf.dtype))
+
+    def dt_limit(self, params, grid: Grid):
+        """Largest stable flow step [s]."""
+        return stable_dt(params.E, params.nu, params.rho, grid.dx, self.safety)
+
+    def lagrangian(self, flow: FlowState, evf, params, grid: Grid, t, dt):
+        """Lagrangian phase and body contact over ``dt`` [s] from time ``t`` [s].
+
+        Returns (FlowState, the step's Kinematics for transport).
+        """
+        fixed = jnp.asarray(self.fixed(grid))
+        new, gamma_dot = lagrangian_step(
+            flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
+            hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
+        )
+        mass = nodal_mass(flow.m, params.rho, grid)
+        x = grid.nodes(evf.dtype)
+        tb = t + 0.5 * dt  # bodies at mid-step, where the new velocity applies
+        vel, force, torques = new.vel, jnp.zeros_like(new.vel), []
+        for body in self.bodies:
+            vel, f, _ = contact.apply_contact(vel, mass, grid, lambda y, b=body: b.distance(y, tb, params),
+                                              body.velocity(x, tb, params), params.mu, dt)
+            force = force + f
+            axis = body.motion.axis
+            torques.append(contact.torque(f, grid, body.motion.center, axis))
+        vel = jnp.where(fixed | (mass <= 0)[..., None], 0.0, vel)
+        torque = jnp.stack(torques) if torques else jnp.zeros((0,), vel.dtype)
+        new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype))
+        kin = Kinematics(tuple(face_velocities(vel, grid)), gamma_dot, self.solid(grid))
+        return new, kin
+
+    def remap(self, state, params, kin, grid: Grid, dt, limiter: str, cfl: float):
+        """The Eulerian phase: material, stress, plastic strain, concentrations and momentum
+        back to the grid over ``dt`` [s]. Returns (State, Courant ratio to ``cfl``)."""
+        flow = state.flow
+        ns, nc = state.conc.shape[0], flow.stress.shape[-1]
+        fields = jnp.concatenate([state.conc, jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
+        vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
+                                    limiter=limiter, solid=kin.solid)
+        vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
+        stress = jnp.where((m > VOID)[..., None], jnp.moveaxis(fields[ns:ns + nc], 0, -1), 0.0)
+        flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
+        ratio = dt / convection_dt(kin, grid, cfl)
+        return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], flow=flow), ratio
