@@ -16,6 +16,7 @@ positive, Pa): (xx, yy, zz, xy) in plane strain, where zz evolves with zero stra
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import equinox as eqx
@@ -30,12 +31,27 @@ MATERIALS = ("elastic",) + mat.SURFACES
 
 
 class FlowState(eqx.Module):
-    """Flow fields: nodal velocity [m/s] ``(*node_shape, dim)``, cell stress [Pa]
-    ``(*shape, 4 or 6)`` and equivalent plastic strain [-] ``shape``."""
+    """Flow fields.
+
+    Attributes:
+        vel: nodal velocity [m/s], ``(*node_shape, dim)``.
+        stress: cell stress [Pa], ``(*shape, 4 or 6)``.
+        eps_p: equivalent plastic strain [-], ``shape``.
+        m: material mass per cell as a volume fraction at the density ``Params.rho`` [-],
+            ``shape`` (None outside coupled runs). The remap conserves it exactly; the volume
+            fraction is ``evf = min(m, 1)``, so elastic compression (``m > 1`` by about p / K)
+            never overfills a cell.
+        force: contact force on the bodies [N (per unit depth in 2D)] per node, last step.
+        torque: per body, moment of its contact force about its centre [N m (per unit
+            depth in 2D)], last step, ``(n_bodies,)``.
+    """
 
     vel: jnp.ndarray
     stress: jnp.ndarray
     eps_p: jnp.ndarray
+    m: jnp.ndarray = None
+    force: jnp.ndarray = None
+    torque: jnp.ndarray = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> FlowState:
@@ -169,6 +185,7 @@ def lagrangian_step(
     material: str = "elastic",
     hourglass: float = 0.05,
     damping: float = 0.0,
+    mass_fraction=None,
 ):
     """One explicit Lagrangian step on the fixed grid.
 
@@ -180,6 +197,7 @@ def lagrangian_step(
         material: ``"elastic"``, ``"mohr_coulomb"`` or ``"drucker_prager"`` (static).
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
+        mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
     Returns (FlowState, plastic shear rate per cell [1/s]); the stress is updated from the
     velocities at the start of the step (leapfrog).
     """
@@ -187,7 +205,7 @@ def lagrangian_step(
         state.stress, velocity_gradient(state.vel, grid), dt, params, material
     )
     rho = params.rho
-    mass = nodal_mass(evf, rho, grid)
+    mass = nodal_mass(evf if mass_fraction is None else mass_fraction, rho, grid)
     force = internal_force(stress, evf, grid)
     c = elastic_wave_speed(params.E, params.nu, rho)
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
@@ -196,4 +214,4 @@ def lagrangian_step(
     occupied = mass > 1e-9 * jnp.max(mass)
     acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
     vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
-    return FlowState(vel, stress, state.eps_p + deps_eq), gamma_dot
+    return dataclasses.replace(state, vel=vel, stress=stress, eps_p=state.eps_p + deps_eq), gamma_dot
