@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+
 
 class JaxgranError(Exception):
     """Base class of every error jaxgran raises on purpose."""
@@ -61,3 +64,15 @@ def require(ok: bool, field: str, value, allowed: str) -> None:
     """Raise ParameterError(field, value, allowed) unless ``ok``."""
     if not ok:
         raise ParameterError(field, value, allowed)
+
+
+def is_number(value, integer: bool = False) -> bool:
+    """Whether ``value`` is a finite real number (an integer if ``integer``); booleans, strings and
+    arrays are not."""
+    kind = numbers.Integral if integer else numbers.Real
+    if isinstance(value, bool) or not isinstance(value, kind):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:  # an int too large for a float
+        return False
