@@ -85,12 +85,16 @@ class Params(eqx.Module):
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)
             if _is_concrete(value):
-                arr = np.asarray(value, dtype=float)
+                arr = _reals(value)
+                require(arr is not None, name, value, f"real numbers: {allowed}")
                 defined = ~np.isnan(arr) if name in _UNBOUNDED else np.isfinite(arr)
                 require(bool(np.all(defined) and np.all(ok(arr))), name, value, allowed)
         if _is_concrete(self.psi) and _is_concrete(self.phi):
-            require(bool(np.all(np.asarray(self.psi) <= np.asarray(self.phi))), "psi", self.psi,
-                    f"psi <= phi = {self.phi} [deg]")
+            try:
+                below = bool(np.all(np.asarray(self.psi) <= np.asarray(self.phi)))
+            except ValueError:  # shapes that do not broadcast
+                below = False
+            require(below, "psi", self.psi, f"psi <= phi = {self.phi} [deg], of shapes that broadcast")
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated like a new Params)."""
@@ -107,6 +111,16 @@ class Params(eqx.Module):
     def to_dict(self) -> dict:
         """Plain floats (or lists) for files and reports."""
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in dataclasses.fields(self)}
+
+
+def _reals(value):
+    """``value`` as a float array, or ``None`` where it is not real numbers (strings, booleans,
+    complex, ragged lists, ints too large for a float)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return None
+    return arr.astype(float) if arr.dtype.kind in "iuf" else None
 
 
 def _is_concrete(value) -> bool:

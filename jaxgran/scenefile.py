@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import os
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -154,6 +156,8 @@ def shipped() -> dict[str, Path]:
 
 def resolve(name) -> Path:
     """A scene file by path, or by the name of a shipped one (``"prescribed_drum"``)."""
+    if not isinstance(name, (str, os.PathLike)):
+        raise ParameterError("scene file", name, "a path, or the name of a shipped scene file")
     path = Path(name)
     if path.is_file():
         return path
@@ -174,7 +178,7 @@ def parse_override(text: str) -> tuple[str, object]:
         raise ParameterError("--set", text, "TABLE.KEY=VALUE, e.g. params.chi=0.2")
     try:
         return key, tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         return key, raw
 
 
@@ -206,8 +210,12 @@ def _typed(field: str, value, key: Key):
     """``value`` checked against ``key.kind`` (ints are numbers; booleans are not)."""
     kind = key.kind
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    unit = "" if key.unit == "-" else f" [{key.unit}]"
     if kind == "float" and number:
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise ParameterError(field, value, f"a number{unit} within the float range") from None
     if kind == "int" and number and isinstance(value, int):
         return value
     if (kind == "bool" and isinstance(value, bool)) or (kind == "str" and isinstance(value, str)):
@@ -217,7 +225,6 @@ def _typed(field: str, value, key: Key):
             value = [v.strip() for v in value.split(",") if v.strip()]
         if isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
-    unit = "" if key.unit == "-" else f" [{key.unit}]"
     raise ParameterError(field, value, f"{_KINDS[kind]}{unit} ({type(value).__name__} given)")
 
 
@@ -244,20 +251,29 @@ def _read(path: Path) -> dict:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise JaxgranError(f"cannot read scene file {path}: {e}") from None
+    except UnicodeDecodeError as e:
+        raise JaxgranError(f"{path} is not a TOML text file (not UTF-8: {e})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise JaxgranError(f"{path} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise JaxgranError(f"{path} is not valid TOML: arrays or tables nested too deeply") from None
 
 
 def _overrides(overrides) -> list[tuple[str, object]]:
     if overrides is None:
         return []
     if isinstance(overrides, Mapping):
-        return list(overrides.items())
-    if isinstance(overrides, str):
-        raise TypeError("overrides: a mapping or a list of 'TABLE.KEY=VALUE' strings, not a string")
-    return [parse_override(o) if isinstance(o, str) else tuple(o) for o in overrides]
+        pairs = list(overrides.items())
+    elif isinstance(overrides, Iterable) and not isinstance(overrides, str):
+        pairs = [parse_override(o) if isinstance(o, str) else o for o in overrides]
+    else:
+        raise ParameterError("overrides", overrides, "a mapping or a list of 'TABLE.KEY=VALUE' strings")
+    for pair in pairs:
+        if not (isinstance(pair, (tuple, list)) and len(pair) == 2 and isinstance(pair[0], str)):
+            raise ParameterError("overrides", pair, "'TABLE.KEY=VALUE' strings or (key, value) pairs")
+    return [tuple(pair) for pair in pairs]
 
 
 def load_scene_file(path, overrides: Mapping | Iterable[str] | None = None):
@@ -336,9 +352,15 @@ def _run(doc: dict, scene, origins: dict, where: str) -> RunSpec:
     for key in ("t_end", "save_every"):
         if key not in kw:
             raise ParameterError(f"run.{key}", None, f"a [run] {key} [s]")
+        if not math.isfinite(kw[key]):
+            raise ParameterError(f"run.{key}", kw[key], f"a finite {key} [s]")
     chunk = kw.get("chunk_saves")
     if chunk is not None and chunk < 1:
         raise ParameterError("run.chunk_saves", chunk, "chunk_saves >= 1")
+    t_end, every = kw["t_end"], kw["save_every"]
+    if 0 < every <= t_end and (t_end / every) * max(1.0, every / scene.dt) >= 2**31:
+        raise ParameterError("run.t_end", t_end, f"under 2^31 steps of at most scene.dt = {scene.dt:g} s "
+                             "(the step counter is int32)")
     try:
         plan(scene, kw["t_end"], kw["save_every"])
     except ParameterError as e:
