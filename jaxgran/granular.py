@@ -160,7 +160,7 @@ class GranularFlow:
         ns, nc = state.conc.shape[0], flow.stress.shape[-1]
         fields = jnp.concatenate([state.conc, jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                    limiter=limiter, solid=kin.solid)
+                                    limiter=limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         stress = jnp.where((m > VOID)[..., None], jnp.moveaxis(fields[ns:ns + nc], 0, -1), 0.0)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])

@@ -119,3 +119,27 @@ class DrumBed:
         else:
             c = jnp.full(grid.shape, self.c0, dtype)
         return State.create(evf, c.astype(dtype))
+
+
+@dataclass(frozen=True)
+class Region:
+    """Material inside the region ``sdf`` (volume fraction from 4x4 sub-samples per cell in 2D,
+    2x2x2 in 3D), coloured c = 1 below ``split_at`` [m] along ``split_axis`` (c = 1 everywhere
+    when ``split_at`` is None)."""
+
+    sdf: object
+    split_axis: int = 1
+    split_at: float | None = None
+
+    def state(self, params, grid: Grid, kin, dtype) -> State:
+        s = 4 if grid.dim == 2 else 2
+        axes = [(grid.axis_coords(a, "node")[:-1, None] + (np.arange(s) + 0.5)[None] * grid.dx / s).ravel()
+                for a in range(grid.dim)]
+        pts = np.meshgrid(*axes, indexing="ij")
+        inside = (self.sdf(tuple(jnp.asarray(p, dtype) for p in pts)) < 0).astype(dtype)
+        shape = sum(((n, s) for n in grid.shape), ())
+        evf = inside.reshape(shape).mean(axis=tuple(range(1, 2 * grid.dim, 2)))
+        x = grid.cell_centers(dtype)[self.split_axis]
+        c = jnp.ones(grid.shape, dtype) if self.split_at is None else jnp.clip(
+            0.5 - (x - self.split_at) / grid.dx, 0.0, 1.0)
+        return State.create(jnp.asarray(evf, dtype), c.astype(dtype))

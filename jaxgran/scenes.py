@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 
-from .bodies import Circle, Complement, MovingBody, RigidMotion
+from .bodies import Box, Circle, Complement, MovingBody, RigidMotion
 from .errors import ParameterError, is_number, require
 from .flow import stable_dt
 from .granular import GranularFlow
 from .grid import Grid
-from .initial import DrumBed, GaussianPulse, SlottedDisk, Uniform
+from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 from .scheme import Scheme
 from .step import EFFECTS
@@ -177,7 +177,12 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection"
          precision: str = "float32") -> Scene:
     """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
     with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
-    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit at E = 1 MPa."""
+    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit at E = 1 MPa.
+
+    The default remap limiter is superbee: at the flow step's Courant numbers (~1e-3) a less
+    compressive limiter smears the free surface over several cells within a revolution, and
+    the smeared, partly filled cells carry stress like a dense bed (a load-bearing halo that
+    lifts the bed off the wall and stops it from rolling)."""
     require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
     require(diameter / dx >= 12, "dx", dx, f"dx <= diameter / 12 = {diameter / 12:g} m")
     r = 0.5 * diameter + 2 * dx
@@ -188,4 +193,26 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection"
                         hourglass=hourglass)
     bed = DrumBed(RollingDrum(diameter), split, level=True)
     return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety),
-                 _scheme(scheme), up_axis=1, precision=precision)
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0.12,
+                    dx: float = 2e-3, dt: float | None = None, material: str = "mohr_coulomb",
+                    safety: float = 0.5, damping: float = 0.0, scheme: Scheme | None = None,
+                    precision: str = "float32") -> Scene:
+    """Granular column collapse (2D): a column ``width`` x ``height`` [m] against the left wall
+    (a symmetry plane, free slip) of a box ``length`` [m] long, released at rest with its
+    at-rest stress onto a floor with Coulomb friction ``params.mu``; it spreads and comes to
+    rest as a deposit (``jaxgran.bed.surface_height``, ``run_out``)."""
+    require(width > 0 and height > 0, "width", (width, height), "width, height > 0 [m]")
+    require(length > width, "length", length, f"length > width = {width:g} m")
+    require(min(width, height) / dx >= 4, "dx", dx, f"dx <= min(width, height) / 4 = {min(width, height) / 4:g} m")
+    top = 1.25 * height
+    grid = Grid.box([0.0, -2 * dx], [length, top], dx)
+    floor = MovingBody(Box((-1.0, -1.0), (length + 1.0, 0.0)), RigidMotion((0.0, 0.0)),
+                       spin_with_rpm=False, moves_shape=False)
+    flow = GranularFlow(bodies=(floor,), gravity=(0.0, -9.81), material=material, safety=safety,
+                        damping=damping)
+    initial = Region(Box((-1.0, 0.0), (width, height)), split_axis=1, split_at=0.5 * height)
+    return Scene("column_collapse", grid, flow, initial, ("flow", "convection"), dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
