@@ -205,7 +205,8 @@ def _diagnose(evf, conc, ratio, cap, flow=None):
         if bad.any():
             where = np.argwhere(bad)[0].tolist()
             return name, f"non-finite in {np.count_nonzero(bad)} entries, first at index {where}"
-    return "substeps", f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap} (or a flow step above its limit)"
+    return "substeps", (f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap} "
+                        "(or a flow step above its limit)")
 
 
 class Progress:

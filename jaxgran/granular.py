@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import contact
-from .eulerian import face_velocities, remap_step
 from .errors import require
+from .eulerian import face_velocities, remap_step
 from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt
 from .grid import Grid, solid_cells
 from .remap import convection_dt

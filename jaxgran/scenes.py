@@ -206,7 +206,8 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
     rest as a deposit (``jaxgran.bed.surface_height``, ``run_out``)."""
     require(width > 0 and height > 0, "width", (width, height), "width, height > 0 [m]")
     require(length > width, "length", length, f"length > width = {width:g} m")
-    require(min(width, height) / dx >= 4, "dx", dx, f"dx <= min(width, height) / 4 = {min(width, height) / 4:g} m")
+    least = min(width, height)
+    require(least / dx >= 4, "dx", dx, f"dx <= min(width, height) / 4 = {least / 4:g} m")
     top = 1.25 * height
     grid = Grid.box([0.0, -2 * dx], [length, top], dx)
     floor = MovingBody(Box((-1.0, -1.0), (length + 1.0, 0.0)), RigidMotion((0.0, 0.0)),

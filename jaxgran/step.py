@@ -116,7 +116,8 @@ def compose(scene):
             if coupled and effect == "convection":
                 state, ratio = scene.flow.remap(state, params, kin, scene.grid, frac * dt, s.limiter, s.cfl)
             elif coupled:
-                _, conc, ratio = op(scene, dataclasses.replace(state, evf=state.flow.m), params, kin, frac * dt)
+                weighed = dataclasses.replace(state, evf=state.flow.m)
+                _, conc, ratio = op(scene, weighed, params, kin, frac * dt)
                 state = dataclasses.replace(state, conc=conc)
             else:
                 evf, conc, ratio = op(scene, state, params, kin, frac * dt)
