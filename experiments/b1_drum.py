@@ -1,0 +1,214 @@
+"""B1: the quasi-2D rotating drum with the flow solver, against the DEM reference drum40.
+
+Shows: the drum (D = 0.07 m, fill 40 %, phi = 20 deg, mu = 0.3, bulk density 930 kg/m^3) starts
+at rest with a level bed and spins up; the dynamic angle of repose per save (least-squares line
+through the surface heights over the DEM's x range), its mean over the last half revolution at
+5, 15 and 30 rpm; at 15 rpm the flowing-layer thickness (first sign change of the downslope
+velocity along the surface normal through the axis), the largest surface speed and the velocity
+field on the DEM's 2.5 mm cells against shared/dem/drum40; the angle at 15 rpm for several phi
+(which phi gives the DEM's 29 deg); and one coupled run (flow + convection + diffusion,
+coloured x < 0 after one steady revolution as the DEM does) whose M(t) sits beside the
+prescribed drum's M(t) and the DEM curve.
+
+Stiffness scaling: E = 1e5 Pa instead of 1e6 (the P-wave speed drops from 38 to 12 m/s, still
+60 times the fastest grain; the flow step grows 3.2 times). The full run repeats 15 rpm at
+E = 1e6 Pa to show what that costs and changes.
+
+Run:  python experiments/b1_drum.py [--quick] [--out DIR]
+Writes DIR/b1/result.json, angle.png, fields.png, velocity_dem.png, mixing.png and HDF5 runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+from common import PRECISION, dem_csv, dem_mixing_index, log, shared_dir, start
+
+import jaxgran as jg
+from jaxgran import bed
+from jaxgran.driver import _chunk, plan, setup
+from jaxgran.flow import stable_dt
+
+X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
+DEM_ANGLE, DEM_LAYER, DEM_USURF = 29.0, 0.00987, 0.185
+
+
+def drum(dx, effects=("flow", "convection"), E=1e5):
+    dt = 0.9 * float(stable_dt(E, 0.3, 930.0, dx, 0.5))
+    return jg.scenes.drum(dx=dx, effects=effects, dt=dt, precision=PRECISION)
+
+
+def run_angle(exp, dx, rpm, phi, E, revs, label):
+    scene = drum(dx, E=E)
+    period = 60.0 / rpm
+    params = jg.Params(phi=phi, rpm=rpm, E=E, mu=0.3, rho=930.0, fill=0.4)
+    traj = exp.simulate(label, scene, params, revs * period, period / 20, h5=f"{label}.h5")
+    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, scene.flow.solid(scene.grid)))
+    last = np.asarray(traj.t) >= (revs - 0.5) * period
+    return scene, traj, ang, float(ang[last].mean()), float(ang[last].std())
+
+
+def layer_stats(scene, traj, angle, period):
+    """Time-averaged (last half revolution) downslope profile through the axis."""
+    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
+    vel = np.asarray(traj.flow.vel)[last].mean(0)
+    evf = np.asarray(traj.evf)[last].mean(0)
+    depth, u = bed.downslope_profile(vel, evf, scene.grid, angle)
+    return vel, evf, depth, u, bed.layer_thickness(depth, u), float(np.max(u)) if len(u) else float("nan")
+
+
+def dem_velocity_error(scene, vel_nodes, evf):
+    """RMS difference [m/s] of the cell velocity against the DEM's 2.5 mm field, at DEM cells
+    with solid fraction > 0.3 inside our bed (evf > 1/2), and the DEM field itself."""
+    path = shared_dir() / "dem" / "drum40" / "drum40_flow.npz"
+    if not path.is_file():
+        log(f"note: {path} not found; no velocity comparison")
+        return None, None
+    d = np.load(path)
+    X, Y = np.meshgrid(d["x_centres"], d["y_centres"], indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel()], -1)
+    v = bed.cell_velocity(vel_nodes)
+    ours = np.stack([bed._bilinear(v[..., a], scene.grid, pts) for a in (0, 1)], -1).reshape(X.shape + (2,))
+    full = bed._bilinear(evf, scene.grid, pts).reshape(X.shape) > 0.5
+    dem = np.stack([d["vx_mean"], d["vy_mean"]], -1)
+    ok = full & (d["solid_fraction"] > 0.3) & np.isfinite(dem).all(-1)
+    rms = float(np.sqrt(np.mean(np.sum((ours[ok] - dem[ok]) ** 2, -1))))
+    scale = float(np.sqrt(np.mean(np.sum(dem[ok] ** 2, -1))))
+    return {"rms_m_s": rms, "dem_rms_speed_m_s": scale, "cells": int(ok.sum())}, (X, Y, ours, dem, ok)
+
+
+def coupled_mixing(exp, dx, chi, E):
+    """Spin up one revolution, colour x < 0, follow ``revs`` revolutions with diffusion."""
+    scene = drum(dx, ("flow", "convection", "diffusion"), E)
+    params = jg.Params(phi=20.0, rpm=15.0, E=E, chi=chi, d_p=2e-3, rho=930.0)
+    spin = exp.simulate("coupled spin-up", scene, params, 4.0, 1.0)
+    state = spin.final
+    x = np.asarray(scene.grid.cell_centers()[0])
+    red = np.clip(0.5 - x / scene.grid.dx, 0.0, 1.0)
+    state = dataclasses.replace(state, conc=jnp.asarray(red[None], state.conc.dtype))
+    revs = 1 if exp.quick else 3
+    n_saves, steps, dt = plan(scene, 4.0 * revs, 0.2)
+    kin, _ = setup(scene, params)
+    final, (t, evf, conc, _, _) = _chunk(scene, state, params, kin, n_saves, steps, dt)
+    cat = lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)])  # noqa: E731
+    traj = jg.Trajectory(cat(state.t, t) - 4.0, cat(state.evf, evf), cat(state.conc, conc), final, scene)
+    return traj, np.asarray(dem_mixing_index(traj))
+
+
+def main():
+    exp = start(__file__, __doc__)
+    quick = exp.quick
+    dx = 5e-3 if quick else 3.5e-3
+    rpms = (15.0,) if quick else (5.0, 15.0, 30.0)
+    revs = 1.5 if quick else 2.0
+    result = {"dx": dx, "E_scaled": 1e5, "angle": {}, "dem": {"angle": DEM_ANGLE, "layer": DEM_LAYER,
+                                                             "u_surface_max": DEM_USURF}}
+    curves = {}
+    for rpm in rpms:
+        scene, traj, ang, mean, std = run_angle(exp, dx, rpm, 20.0, 1e5, revs, f"rpm{rpm:g}")
+        curves[rpm] = (np.asarray(traj.t) * rpm / 60.0, ang)
+        result["angle"][f"{rpm:g}"] = {"mean_deg": mean, "std_deg": std}
+        if rpm == 15.0:
+            vel, evf, depth, u, layer, umax = layer_stats(scene, traj, mean, 4.0)
+            cmp, fields = dem_velocity_error(scene, vel, evf)
+            result["rpm15"] = {"layer_thickness_m": layer, "u_surface_max_m_s": umax, "velocity_vs_dem": cmp,
+                               "mass_error": float(abs(np.asarray(traj.flow.m).sum((1, 2)) /
+                                                       np.asarray(traj.flow.m)[0].sum() - 1).max()),
+                               "evf_max": float(np.asarray(traj.evf).max())}
+            keep15 = (scene, traj, depth, u, fields)
+    if not quick:
+        result["phi_scan"] = {}
+        for phi in (15.0, 25.0):
+            *_, mean, std = run_angle(exp, dx, 15.0, phi, 1e5, revs, f"phi{phi:g}")
+            result["phi_scan"][f"{phi:g}"] = mean
+        result["phi_scan"]["20"] = result["angle"]["15"]["mean_deg"]
+        phis = np.array([15.0, 20.0, 25.0])
+        angs = np.array([result["phi_scan"][f"{p:g}"] for p in phis])
+        rising = np.all(np.diff(angs) > 0)
+        result["phi_for_dem_angle"] = float(np.interp(DEM_ANGLE, angs, phis)) if rising else None
+        *_, mean, std = run_angle(exp, dx, 15.0, 20.0, 1e6, revs, "rpm15_E1e6")
+        result["angle_E1e6_15rpm"] = {"mean_deg": mean, "std_deg": std}
+    mix_traj, M = coupled_mixing(exp, dx, 0.1, 1e5)
+    result["coupled_M"] = {"t": np.asarray(mix_traj.t), "M_5mm": M}
+    figures(exp, curves, keep15, mix_traj, M, result)
+    table(result)
+    exp.finish(result)
+
+
+def figures(exp, curves, keep15, mix_traj, M, result):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for rpm, (rev, ang) in curves.items():
+        ax.plot(rev, ang, label=f"{rpm:g} rpm")
+    ax.axhline(DEM_ANGLE, color="k", ls="--", label="DEM drum40 (15 rpm)")
+    ax.set(xlabel="revolutions", ylabel="surface angle [deg]", title="B1: dynamic angle of repose")
+    ax.legend()
+    fig.savefig(exp.path("angle.png"), dpi=120, bbox_inches="tight")
+    scene, traj, depth, u, fields = keep15
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4.5))
+    v = bed.cell_velocity(np.asarray(traj.flow.vel[-1]))
+    x, y = (np.asarray(c) for c in scene.grid.cell_centers())
+    evf = np.asarray(traj.evf[-1])
+    axs[0].pcolormesh(x, y, evf, shading="auto", cmap="Greys", vmin=0, vmax=1)
+    s = evf > 0.3
+    axs[0].quiver(x[s], y[s], v[..., 0][s], v[..., 1][s], color="tab:red", scale=2.0)
+    axs[0].set(aspect="equal", title="15 rpm: evf and velocity (last save)")
+    axs[1].plot(u, depth * 1e3, label="jaxgran")
+    dem = np.load(shared_dir() / "dem" / "drum40" / "drum40_flow.npz") if fields is not None else None
+    if dem is not None:
+        axs[1].plot(dem["layer_u_down_normal"], dem["layer_depth_normal"] * 1e3, label="DEM drum40")
+    axs[1].axvline(0, color="k", lw=0.5)
+    axs[1].invert_yaxis()
+    axs[1].set(xlabel="downslope velocity [m/s]", ylabel="depth below surface [mm]",
+               title="profile through the axis")
+    axs[1].legend()
+    fig.savefig(exp.path("fields.png"), dpi=120, bbox_inches="tight")
+    if fields is not None:
+        X, Y, ours, demv, ok = fields
+        fig, axs = plt.subplots(1, 2, figsize=(10, 4.5))
+        for a, (vv, name) in zip(axs, ((ours, "jaxgran"), (demv, "DEM drum40"))):
+            a.quiver(X[ok], Y[ok], vv[..., 0][ok], vv[..., 1][ok], scale=2.0)
+            a.set(aspect="equal", title=f"{name}: mean velocity on 2.5 mm cells")
+        fig.savefig(exp.path("velocity_dem.png"), dpi=120, bbox_inches="tight")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(np.asarray(mix_traj.t) / 4.0, M, label="coupled flow (chi = 0.1)")
+    pres = prescribed_mixing(exp, result["dx"])
+    ax.plot(pres[0] / 4.0, pres[1], label="prescribed flow (chi = 0.1)")
+    demc = dem_csv("drum40/drum40_mixing_extra.csv")
+    if demc is not None:
+        ax.plot(demc["revolutions"], demc["M_aroundP_5mm"], "k--", label="DEM drum40")
+    ax.set(xlabel="revolutions after colouring", ylabel="M (5 mm bins, around P)", title="B1: mixing")
+    ax.legend()
+    fig.savefig(exp.path("mixing.png"), dpi=120, bbox_inches="tight")
+    result["prescribed_M"] = {"t": pres[0], "M_5mm": pres[1]}
+
+
+def prescribed_mixing(exp, dx):
+    scene = jg.scenes.prescribed_drum(dx=dx, effects=("diffusion", "convection"), dt=0.01,
+                                      precision=PRECISION)
+    params = jg.Params(fill=0.4, rpm=15.0, repose=29.0, layer_depth=9.5e-3, d_p=2e-3, chi=0.1)
+    t_end = 4.0 if exp.quick else 12.0
+    traj = exp.simulate("prescribed", scene, params, t_end, 0.2)
+    return np.asarray(traj.t), np.asarray(dem_mixing_index(traj))
+
+
+def table(result):
+    print("rpm   angle [deg]   (DEM 29.0 at 15 rpm)")
+    for rpm, a in result["angle"].items():
+        print(f"{rpm:>4}  {a['mean_deg']:6.1f} +- {a['std_deg']:.1f}")
+    r = result["rpm15"]
+    print(f"15 rpm: layer {r['layer_thickness_m'] * 1e3:.1f} mm (DEM {DEM_LAYER * 1e3:.1f}), "
+          f"max surface speed {r['u_surface_max_m_s']:.3f} m/s (DEM {DEM_USURF}), "
+          f"velocity vs DEM {r['velocity_vs_dem']}")
+    if "phi_scan" in result:
+        print(f"angle at 15 rpm vs phi: {result['phi_scan']}; phi for 29 deg: {result['phi_for_dem_angle']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""The coupled flow solver (GranularFlow + remap + transport) through the driver: conservation,
+bounds, resume, input checks and the gradient of the surface angle with respect to phi."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import jaxgran as jg
+from jaxgran import bed
+from jaxgran.flow import stable_dt
+from jaxgran.granular import GranularFlow
+
+DX = 5e-3
+
+
+def _drum(E=1e6, effects=("flow", "convection", "diffusion")):
+    dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
+    return jg.scenes.drum(dx=DX, effects=effects, dt=dt, precision="float64")
+
+
+def test_mass_conserved_and_evf_bounded_over_1e4_steps():
+    """Sum of rho m V conserved to 1e-6 (it is round-off), 0 <= evf <= 1 + 1e-6, 0 <= c <= 1,
+    through 1e4 flow steps of a spinning drum with diffusion."""
+    scene = _drum()
+    params = jg.Params(chi=0.1, rpm=15.0)
+    t_end = 1e4 * scene.dt
+    traj = jg.simulate(scene, params, t_end, t_end / 4, progress=False)
+    assert int(traj.final.step) >= 10_000
+    m = np.asarray(traj.flow.m)
+    mass = m.sum(axis=(1, 2))
+    assert np.max(np.abs(mass / mass[0] - 1)) < 1e-6
+    evf, c = np.asarray(traj.evf), np.asarray(traj.conc)
+    assert evf.min() >= 0 and evf.max() <= 1 + 1e-6
+    assert c.min() >= -1e-12 and c.max() <= 1 + 1e-12
+    species = (m[:, None] * c).sum(axis=(2, 3))
+    assert np.max(np.abs(species / species[0] - 1)) < 1e-6
+    assert np.abs(np.asarray(traj.flow.vel[-1])).max() > 0.01  # the wall has set the bed moving
+
+
+def test_column_collapse_resumed_equals_uninterrupted(tmp_path):
+    scene = jg.scenes.column_collapse(width=0.02, height=0.02, length=0.06, dx=4e-3, precision="float64")
+    params = jg.Params(phi=25.0)
+    full = jg.simulate(scene, params, 0.02, 0.005, progress=False)
+    out = str(tmp_path / "col.h5")
+    jg.simulate(scene, params, 0.01, 0.005, progress=False, out=out)
+    resumed = jg.simulate(scene, params, 0.02, 0.005, progress=False, out=out, resume=True)
+    np.testing.assert_array_equal(np.asarray(resumed.evf), np.asarray(full.evf))
+    np.testing.assert_array_equal(np.asarray(resumed.flow.vel), np.asarray(full.flow.vel))
+    np.testing.assert_array_equal(np.asarray(resumed.flow.stress), np.asarray(full.flow.stress))
+    saved = jg.io.load(out)
+    assert len(saved["t"]) == 5
+
+
+def test_column_collapses_and_spreads():
+    scene = jg.scenes.column_collapse(width=0.02, height=0.04, length=0.1, dx=4e-3, precision="float64")
+    traj = jg.simulate(scene, jg.Params(phi=25.0), 0.1, 0.05, progress=False)
+    h = np.asarray(bed.surface_height(traj.evf, scene.grid, scene.flow.solid(scene.grid)))
+    assert h[-1, 0] < 0.9 * h[0, 0]  # the column has dropped
+    assert bed.run_out(h[-1], scene.grid) > bed.run_out(h[0], scene.grid) + 0.005  # and spread
+
+
+def test_flow_inputs_refused_before_compile():
+    scene = _drum()
+    with pytest.raises(jg.ParameterError, match="effects"):
+        dataclasses.replace(scene, effects=("convection", "diffusion"))
+    with pytest.raises(jg.ParameterError, match="'flow' first"):
+        dataclasses.replace(scene, effects=("convection", "flow"))
+    with pytest.raises(jg.ParameterError, match="gravity"):
+        dataclasses.replace(scene, flow=GranularFlow(gravity=(0.0, 0.0, -9.81)))
+    with pytest.raises(jg.ParameterError, match="effects"):
+        jg.scenes.prescribed_drum(effects=("flow", "convection"))
+    with pytest.raises(jg.ParameterError, match="material"):
+        GranularFlow(material="clay")
+    with pytest.raises(jg.ParameterError, match=r"dt <= .* flow step"):  # E = 1e7 needs a shorter step
+        jg.simulate(scene, jg.Params(E=1e7), 10 * scene.dt, 10 * scene.dt, progress=False)
+
+
+def test_grad_of_surface_angle_wrt_phi_matches_fd_through_2000_steps():
+    """d(final surface angle)/d(phi) through 2000 flow steps of a drum at 30 rpm (the bed turns
+    past its angle of repose and fails), jax.grad vs a central difference: within 5 %
+    (measured 0.1 %)."""
+    scene = _drum(E=1e5, effects=("flow", "convection"))
+    solid = scene.flow.solid(scene.grid)
+    t_end = 2000 * scene.dt
+
+    def angle(phi):
+        traj = jg.simulate_pure(scene, jg.Params(phi=phi, rpm=30.0, E=1e5), t_end, t_end / 4)
+        return bed.repose_angle(traj.evf[-1], scene.grid, (-0.02125, 0.02625), solid)
+
+    g = float(jax.jit(jax.grad(angle))(20.0))
+    f = jax.jit(angle)
+    h = 0.05
+    fd = (float(f(20.0 + h)) - float(f(20.0 - h))) / (2 * h)
+    assert np.isfinite(g) and abs(fd) > 0.1  # phi matters here
+    assert abs(g - fd) <= 0.05 * abs(fd)
