@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 
-from .bodies import Box, Circle, Complement, MovingBody, RigidMotion
+from .bodies import Box, Circle, Complement, Intersection, MovingBody, RigidMotion, RoundedBox, Union
 from .errors import ParameterError, is_number, require
 from .flow import stable_dt
 from .granular import GranularFlow
@@ -216,4 +216,62 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
                         damping=damping)
     initial = Region(Box((-1.0, 0.0), (width, height)), split_axis=1, split_at=0.5 * height)
     return Scene("column_collapse", grid, flow, initial, ("flow", "convection"), dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx: float = 2e-3,
+         dt: float | None = None, damping: float = 2e-3, material: str = "mohr_coulomb",
+         safety: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """A 2D silo (slot) ``width`` x ``height`` [m] between two rigid walls with Coulomb friction
+    ``params.mu``, on a floor of the same friction, filled at once to ``fill_height`` [m] with
+    stress-free material that settles under gravity; ``damping`` (dynamic relaxation) brings
+    it to rest. The walls' contact forces (``Trajectory.flow.force``) give the wall normal and
+    shear stresses to compare with Janssen's solution."""
+    require(width > 0 and height > 0, "width", (width, height), "width, height > 0 [m]")
+    require(0 < fill_height <= height, "fill_height", fill_height,
+            f"0 < fill_height <= height = {height:g} m")
+    require(width / dx >= 8, "dx", dx, f"dx <= width / 8 = {width / 8:g} m")
+    pad = 2 * dx
+    grid = Grid.box([-pad, -pad], [width + pad, height], dx)
+    still = RigidMotion((0.5 * width, 0.0))
+    walls = tuple(MovingBody(Box(lo, hi), still, spin_with_rpm=False, moves_shape=False) for lo, hi in (
+        ((-1.0, -1.0), (0.0, height + 1.0)),
+        ((width, -1.0), (width + 1.0, height + 1.0)),
+        ((-1.0, -1.0), (width + 1.0, 0.0)),
+    ))
+    flow = GranularFlow(bodies=walls, gravity=(0.0, -9.81), material=material, safety=safety,
+                        damping=damping, geostatic=False)
+    initial = Region(Box((0.0, 0.0), (width, fill_height)), split_axis=1, split_at=0.5 * fill_height)
+    return Scene("silo", grid, flow, initial, ("flow", "convection"), dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness: float = 0.01,
+                    gap: float = 0.004, dx: float = 2e-3, dt: float | None = None,
+                    material: str = "mohr_coulomb", safety: float = 0.5, scheme: Scheme | None = None,
+                    precision: str = "float32") -> Scene:
+    """Top view (2D, gravity along the shaft, out of the plane) of a cylindrical vessel of
+    ``diameter`` [m], full of material, stirred by two flat opposed blades of thickness
+    ``blade_thickness`` [m] on a shaft of diameter ``shaft`` [m], turning counter-clockwise
+    at ``params.rpm``; ``gap`` [m] between the blade tips and the wall. Wall and blades have
+    Coulomb friction ``params.mu``. The material starts stress-free; the blades compress it
+    as they start."""
+    require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
+    require(0 < shaft < diameter / 2, "shaft", shaft, f"0 < shaft < diameter / 2 = {diameter / 2:g} m")
+    require(0 <= gap < diameter / 2 - shaft / 2, "gap", gap, "0 <= gap < (diameter - shaft) / 2 [m]")
+    require(blade_thickness / dx >= 2, "dx", dx, f"dx <= blade_thickness / 2 = {blade_thickness / 2:g} m")
+    R = 0.5 * diameter
+    r = R + 2 * dx
+    grid = Grid.box([-r, -r], [r, r], dx)
+    centre = RigidMotion((0.0, 0.0))
+    wall = MovingBody(Complement(Circle((0.0, 0.0), R)), centre, spin_with_rpm=False, moves_shape=False)
+    half = (R - gap, 0.5 * blade_thickness)
+    blades = RoundedBox((0.0, 0.0), half, 0.5 * blade_thickness)
+    rotor_shape = Union((Circle((0.0, 0.0), 0.5 * shaft), blades))
+    rotor = MovingBody(rotor_shape, centre)
+    flow = GranularFlow(bodies=(wall, rotor), gravity=(0.0, 0.0), material=material, safety=safety,
+                        geostatic=False)
+    region = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape)))
+    initial = Region(region, split_axis=0, split_at=0.0)
+    return Scene("two_blade_mixer", grid, flow, initial, ("flow", "convection"), dt or _flow_dt(dx, safety),
                  _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
