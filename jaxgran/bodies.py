@@ -113,7 +113,7 @@ class RigidMotion:
         w = self.omega if omega is None else omega
         r = self._lever(x)
         dim = len(x)
-        a, b = [(0, 1), (1, 2), (2, 0)][self.axis] if dim == 3 else (0, 1)
+        a, b = [(1, 2), (2, 0), (0, 1)][self.axis] if dim == 3 else (0, 1)
         v = [jnp.zeros_like(x[0]) for _ in range(dim)]
         v[a] = -w * r[b]
         v[b] = w * r[a]
@@ -127,7 +127,7 @@ class RigidMotion:
         dim = len(x)
         shift = [0.0] * dim if self.velocity is None else [ui * t for ui in self.velocity]
         r = [xi - ci - si for xi, ci, si in zip(x, self.center, shift)]
-        a, b = [(0, 1), (1, 2), (2, 0)][self.axis] if dim == 3 else (0, 1)
+        a, b = [(1, 2), (2, 0), (0, 1)][self.axis] if dim == 3 else (0, 1)
         ang = -w * t
         out = list(r)
         out[a] = jnp.cos(ang) * r[a] - jnp.sin(ang) * r[b]

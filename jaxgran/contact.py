@@ -59,5 +59,5 @@ def torque(force, grid: Grid, center, axis: int = 2):
     """Moment [N m (per unit depth in 2D)] of nodal forces about ``center``, about +z in 2D
     (or about ``axis`` in 3D)."""
     x = grid.nodes(force.dtype)
-    a, b = [(0, 1), (1, 2), (2, 0)][axis] if grid.dim == 3 else (0, 1)
+    a, b = [(1, 2), (2, 0), (0, 1)][axis] if grid.dim == 3 else (0, 1)
     return jnp.sum((x[a] - center[a]) * force[..., b] - (x[b] - center[b]) * force[..., a])

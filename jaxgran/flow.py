@@ -44,6 +44,7 @@ class FlowState(eqx.Module):
         force: contact force on the bodies [N (per unit depth in 2D)] per node, last step.
         torque: per body, moment of its contact force about its centre [N m (per unit
             depth in 2D)], last step, ``(n_bodies,)``.
+        gamma_dot: plastic shear rate per cell [1/s], last step (what transport sees).
     """
 
     vel: jnp.ndarray
@@ -52,6 +53,7 @@ class FlowState(eqx.Module):
     m: jnp.ndarray = None
     force: jnp.ndarray = None
     torque: jnp.ndarray = None
+    gamma_dot: jnp.ndarray = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> FlowState:

@@ -121,7 +121,7 @@ class GranularFlow:
             stress = jnp.stack(normal + shear, axis=-1).astype(evf.dtype)
         n = len(self.bodies)
         return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
-                                   torque=jnp.zeros((n,), evf.dtype))
+                                   torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf))
 
     def dt_limit(self, params, grid: Grid):
         """Largest stable flow step [s]."""
@@ -149,7 +149,8 @@ class GranularFlow:
             torques.append(contact.torque(f, grid, body.motion.center, axis))
         vel = jnp.where(fixed | (mass <= 0)[..., None], 0.0, vel)
         torque = jnp.stack(torques) if torques else jnp.zeros((0,), vel.dtype)
-        new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype))
+        new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype),
+                                  gamma_dot=gamma_dot)
         kin = Kinematics(tuple(face_velocities(vel, grid)), gamma_dot, self.solid(grid))
         return new, kin
 

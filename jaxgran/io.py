@@ -9,7 +9,8 @@ prescribed flow, ``velocity (dim, *grid)`` [m/s] at cell centres and ``gamma_dot
 [1/s], when the flow has them; group ``flow`` (runs with the flow solver) with the series of
 :data:`FLOW_FIELDS`: nodal ``vel (n_saves, *nodes, dim)`` [m/s], cell ``stress (n_saves, *grid,
 4 or 6)`` [Pa], ``eps_p`` [-] and mass fraction ``m`` [-] per cell, nodal contact ``force`` on the
-bodies [N], and ``torque (n_saves, n_bodies)`` [N m] (2D: per unit depth).
+bodies [N], ``torque (n_saves, n_bodies)`` [N m] (2D: per unit depth) and the plastic shear
+rate ``gamma_dot`` [1/s] per cell.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from .state import State
 
 FORMAT = "jaxgran-run-1"
 SERIES = ("t", "step", "fields/evf", "fields/conc")
-FLOW_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque")
+FLOW_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot")
 
 
 def scene_json(scene) -> str:
@@ -226,12 +227,15 @@ class SavedRun:
         return int(self.conc.shape[1])
 
 
+_H5_ERRORS = (OSError, RuntimeError, KeyError, TypeError, ValueError)  # what h5py raises on a damaged file
+
+
 def _attr(f, key: str):
     """A string attribute (h5py may hand back bytes), or ``None`` where it is missing, unreadable
     or not a string."""
     try:
         value = f.attrs.get(key)
-    except (OSError, KeyError, TypeError, ValueError):
+    except _H5_ERRORS:
         return None
     if isinstance(value, bytes):
         value = value.decode("utf-8", errors="replace")
@@ -256,10 +260,22 @@ def _dataset(f, name: str, path: str, kinds: str, ndim: int, tail=None, required
     if ds.ndim != ndim or (tail is not None and tuple(ds.shape[ndim - len(tail) :]) != tuple(tail)):
         want = f"{ndim} axes" + ("" if tail is None else f" ending in {tuple(tail)}")
         raise _bad(path, f"dataset '{name}' has shape {ds.shape}, expected {want}")
+    if not _fits(ds, path):
+        raise _bad(path, f"dataset '{name}' of shape {ds.shape} declares {ds.nbytes} bytes, more than the "
+                   f"file holds")
     try:
         return ds[()]
     except (OSError, ValueError, RuntimeError) as e:
         raise _bad(path, f"cannot read '{name}': {e}") from None
+
+
+def _fits(ds, path: str) -> bool:
+    """Whether an unfiltered dataset's declared size [bytes] fits in the file, give or take the one
+    unwritten save a run killed inside an append leaves (a damaged header may declare terabytes)."""
+    if ds.id.get_create_plist().get_nfilters():
+        return True
+    per_save = ds.nbytes // ds.shape[0] if ds.ndim and ds.shape[0] else 0
+    return ds.nbytes <= os.path.getsize(path) + per_save
 
 
 def _grid(f, path: str) -> Grid:
@@ -343,8 +359,10 @@ def saved_times(path) -> np.ndarray:
             present = [f[name].shape[0] for name in SERIES
                        if isinstance(f.get(name), h5py.Dataset) and f[name].ndim >= 1]
             n = min(present) if len(present) == len(SERIES) else 0
+            if n and not _fits(f["t"], os.fspath(path)):
+                raise JaxgranError(f"cannot read run file {path}: dataset 't' larger than the file")
             return np.asarray(f["t"][:n], float) if n else np.zeros(0)
-    except (OSError, TypeError, ValueError) as e:
+    except _H5_ERRORS as e:
         raise JaxgranError(f"cannot read run file {path}: {e}") from None
 
 
@@ -368,10 +386,15 @@ def load(path, *, as_trajectory: bool = False):
         raise JaxgranError(f"cannot open run file {path}: no such file")
     try:
         f = h5py.File(path, "r")
-    except OSError as e:
+    except _H5_ERRORS as e:
         raise JaxgranError(f"cannot open run file {path}: {e}") from None
     with f:
-        data = _read(f, path)
+        try:
+            data = _read(f, path)
+        except JaxgranError:
+            raise
+        except _H5_ERRORS as e:  # HDF5 metadata damaged past the checks above
+            raise _bad(path, f"unreadable ({type(e).__name__}: {e})") from None
     if not as_trajectory:
         return data
     info = data["scene"]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from . import metrics
+from . import bed, metrics
 from .errors import require
 
 
@@ -33,10 +33,21 @@ def _time_curve(index):
     return observe
 
 
+def surface_angle(traj):
+    """Free-surface angle [deg] per save (flow scenes, 2D): the least-squares line through the
+    surface heights of the central half of the grid along x (for a drum: the chord centre)."""
+    grid = traj.scene.grid
+    lo, hi = grid.origin[0], grid.origin[0] + grid.lengths[0]
+    quarter = 0.25 * (hi - lo)
+    solid = traj.scene.flow.solid(grid)
+    return bed.repose_angle(traj.evf, grid, (lo + quarter, hi - quarter), solid)
+
+
 # kind -> observe(traj, save_times) -> (x, y): x static (NumPy), y traced, same length
 OBSERVABLES: dict[str, Callable] = {
     "mixing_index": _time_curve(metrics.mixing_index),
     "segregation_index": _time_curve(metrics.segregation_index),
+    "surface_angle": _time_curve(surface_angle),
 }
 
 
@@ -74,7 +85,8 @@ class Target:
     """A measured curve to fit.
 
     Args:
-        kind: a registered observable (``"mixing_index"``, ``"segregation_index"``; see
+        kind: a registered observable (``"mixing_index"``, ``"segregation_index"``,
+            ``"surface_angle"`` [deg] of flow scenes; see
             :data:`OBSERVABLES`), or a callable ``traj -> y`` giving one value per save (the
             save times are its abscissae) or ``traj -> (x, y)``.
         t: abscissae of the measurements: times [s] for time curves (within ``[0, t_end]``).

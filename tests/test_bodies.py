@@ -395,3 +395,21 @@ def test_invalid_geometry_refused():
         Cylinder((0.0, 0.0, 0.0), 1.0, 1.0, axis=3)
     with pytest.raises(ParameterError):  # the bevel would run past the blade's height
         Blade((0.0, 0.0, 0.0), 0.05, 0.02, 0.005, bevel_deg=10.0)
+
+
+def test_rigid_motion_3d_turns_about_its_axis_right_handed():
+    """omega about +z turns +x towards +y, about +x turns +y towards +z, about +y turns +z
+    towards +x; torque about the same axis agrees."""
+    from jaxgran.bodies import RigidMotion
+
+    for axis, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        x = [jnp.zeros(1) for _ in range(3)]
+        x[a] = jnp.ones(1)
+        v = RigidMotion((0.0, 0.0, 0.0), omega=2.0, axis=axis).velocity_at(tuple(x), 0.0)
+        expected = np.zeros(3)
+        expected[b] = 2.0
+        np.testing.assert_allclose(np.array([vi[0] for vi in v]), expected, atol=1e-15)
+        back = RigidMotion((0.0, 0.0, 0.0), omega=np.pi / 2, axis=axis).to_body(tuple(x), 1.0)
+        expected = np.zeros(3)
+        expected[b] = -1.0  # the body frame at t = 0 is the world turned back by a quarter turn
+        np.testing.assert_allclose(np.array([xi[0] for xi in back]), expected, atol=1e-12)
