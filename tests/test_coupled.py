@@ -13,6 +13,7 @@ import jaxgran as jg
 from jaxgran import bed
 from jaxgran.flow import stable_dt
 from jaxgran.granular import GranularFlow
+from jaxgran.scenes import Scene
 
 DX = 5e-3
 
@@ -97,3 +98,24 @@ def test_grad_of_surface_angle_wrt_phi_matches_fd_through_2000_steps():
     fd = (float(f(20.0 + h)) - float(f(20.0 - h))) / (2 * h)
     assert np.isfinite(g) and abs(fd) > 0.1  # phi matters here
     assert abs(g - fd) <= 0.05 * abs(fd)
+
+
+def test_3d_block_collapses_with_mass_conserved():
+    """A 3D block (8 x 8 x 10 cells box, one axis periodic) slumps under gravity: mass to
+    round-off, evf <= 1, finite fields, material moving down."""
+    from jaxgran.bodies import Box
+    from jaxgran.initial import Region
+
+    dx = 5e-3
+    grid = jg.Grid((8, 4, 10), dx, periodic=(False, True, False))
+    flow = GranularFlow(gravity=(0.0, 0.0, -9.81), walls="stick")
+    region = Region(Box((-1.0, -1.0, -1.0), (0.02, 1.0, 0.03)), split_axis=2, split_at=0.015)
+    scene = Scene("block3d", grid, flow, region, ("flow", "convection"),
+                  0.9 * float(stable_dt(1e6, 0.3, 930.0, dx, 0.5)), up_axis=2, precision="float64")
+    traj = jg.simulate(scene, jg.Params(phi=20.0), 300 * scene.dt, 100 * scene.dt, progress=False)
+    m = np.asarray(traj.flow.m).sum(axis=(1, 2, 3))
+    assert np.max(np.abs(m / m[0] - 1)) < 1e-12
+    assert np.asarray(traj.evf).max() <= 1 + 1e-6
+    v = np.asarray(traj.flow.vel)
+    assert np.isfinite(v).all() and np.asarray(traj.flow.stress).shape[-1] == 6
+    assert v[-1, ..., 2].min() < -0.01  # slumping
