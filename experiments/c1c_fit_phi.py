@@ -41,8 +41,9 @@ def main():
     target = jg.Target("surface_angle", tuple(t.tolist()), tuple(angle_true.tolist()))
     start_params = true.replace(phi=20.0)
     clock = time.perf_counter()
-    fit = jg.calibrate(scene, start_params, target, fit=("phi",), optimizer=optax.adam(0.05),
-                       steps=40 if exp.quick else 100, t_end=t_end, save_every=save_every, mode="forward",
+    decaying = optax.adam(optax.exponential_decay(0.05, 10, 0.5))  # plain Adam overshoots and rings
+    fit = jg.calibrate(scene, start_params, target, fit=("phi",), optimizer=decaying,
+                       steps=30 if exp.quick else 60, t_end=t_end, save_every=save_every, mode="forward",
                        progress=True)
     wall = time.perf_counter() - clock
     phi = float(fit.params.phi)

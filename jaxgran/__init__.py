@@ -2,7 +2,7 @@
 
 __version__ = "0.1.0"
 
-from . import io, metrics, scenefile, scenes
+from . import bed, io, metrics, scenefile, scenes
 from .calibrate import FitResult, Target, calibrate
 from .driver import Trajectory, simulate, simulate_pure
 from .errors import InstabilityError, JaxgranError, ParameterError
