@@ -59,6 +59,29 @@ def layer_stats(scene, traj, angle, period):
     return vel, evf, depth, u, bed.layer_thickness(depth, u), float(np.max(u)) if len(u) else float("nan")
 
 
+def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
+    """Share of the bed's plastic shear (sum of gamma_dot m over the last half revolution) in
+    the cells less than ``depth_max`` [m] below the fitted free surface, next to the share of
+    material there."""
+    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
+    gd = np.asarray(traj.flow.gamma_dot)[last].mean(0)
+    m = np.asarray(traj.flow.m)[last].mean(0)
+    x, y = (np.asarray(c) for c in scene.grid.cell_centers())
+    h = np.asarray(bed.surface_height(jnp.asarray(np.asarray(traj.evf)[last].mean(0)), scene.grid,
+                                      scene.flow.solid(scene.grid)))
+    cols = (scene.grid.axis_coords(0) >= X_RANGE[0]) & (scene.grid.axis_coords(0) <= X_RANGE[1])
+    xs = scene.grid.axis_coords(0)[cols]
+    slope, icept = np.polyfit(xs, h[cols], 1)
+    beta = np.arctan(slope)
+    depth = (slope * x + icept - y) * np.cos(beta)
+    top = (depth < depth_max) & (m > 0.5)
+    bedm = m > 0.5
+    return {"shear_share_top": float((gd * m)[top].sum() / (gd * m)[bedm].sum()),
+            "material_share_top": float(m[top].sum() / m[bedm].sum()), "depth_m": depth_max,
+            "gamma_dot_mean_top": float(gd[top].mean()),
+            "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
+
+
 def dem_velocity_error(scene, vel_nodes, evf):
     """RMS difference [m/s] of the cell velocity against the DEM's 2.5 mm field, at DEM cells
     with solid fraction > 0.3 inside our bed (evf > 1/2), and the DEM field itself."""
@@ -116,7 +139,8 @@ def main():
             result["rpm15"] = {"layer_thickness_m": layer, "u_surface_max_m_s": umax, "velocity_vs_dem": cmp,
                                "mass_error": float(abs(np.asarray(traj.flow.m).sum((1, 2)) /
                                                        np.asarray(traj.flow.m)[0].sum() - 1).max()),
-                               "evf_max": float(np.asarray(traj.evf).max())}
+                               "evf_max": float(np.asarray(traj.evf).max()),
+                               "shear": shear_in_layer(scene, traj, mean, 4.0)}
             keep15 = (scene, traj, depth, u, fields)
     if not quick:
         result["phi_scan"] = {}
@@ -206,6 +230,8 @@ def table(result):
     print(f"15 rpm: layer {r['layer_thickness_m'] * 1e3:.1f} mm (DEM {DEM_LAYER * 1e3:.1f}), "
           f"max surface speed {r['u_surface_max_m_s']:.3f} m/s (DEM {DEM_USURF}), "
           f"velocity vs DEM {r['velocity_vs_dem']}")
+    print(f"15 rpm: share of the plastic shear in the top {r['shear']['depth_m'] * 1e3:.1f} mm: "
+          f"{r['shear']['shear_share_top']:.2f} (material there: {r['shear']['material_share_top']:.2f})")
     if "phi_scan" in result:
         print(f"angle at 15 rpm vs phi: {result['phi_scan']}; phi for 29 deg: {result['phi_for_dem_angle']}")
 
