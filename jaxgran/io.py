@@ -332,7 +332,7 @@ def _read(f, path: str) -> dict:
         raise _bad(path, "no saves")
     solid = _dataset(f, "grid/solid", path, "biu", grid.dim, shape, required=False)
     kin = {}
-    velocity = _dataset(f, "kinematics/velocity", path, "f", 1 + grid.dim, shape, required=False)
+    velocity = _dataset(f, "kinematics/velocity", path, "f", 1 + grid.dim, (grid.dim, *shape), required=False)
     if velocity is not None:
         kin["velocity"] = velocity
     gamma_dot = _dataset(f, "kinematics/gamma_dot", path, "f", grid.dim, shape, required=False)
