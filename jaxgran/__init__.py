@@ -15,6 +15,7 @@ from .sweep import sweep
 
 __all__ = [
     "FitResult",
+    "bed",
     "Target",
     "calibrate",
     "sweep",

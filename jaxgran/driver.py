@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import InstabilityError, ParameterError, require
+from .errors import InstabilityError, ParameterError, is_number, require
 from .state import State
 from .step import compose, stable_substeps
 
@@ -46,11 +46,14 @@ def plan(scene, t_end: float, save_every: float):
 
     The step is ``scene.dt`` shortened so that a whole number of steps fits a save interval.
     """
-    require(t_end > 0, "t_end", t_end, "t_end > 0 [s]")
-    require(0 < save_every <= t_end, "save_every", save_every, "0 < save_every <= t_end [s]")
+    require(is_number(t_end) and t_end > 0, "t_end", t_end, "finite t_end > 0 [s]")
+    require(is_number(save_every) and 0 < save_every <= t_end, "save_every", save_every,
+            "0 < save_every <= t_end [s]")
+    require(t_end / save_every < 2**31, "save_every", save_every, "fewer than 2^31 saves")
     n_saves = int(round(t_end / save_every))
     require(abs(n_saves * save_every - t_end) <= 1e-9 * t_end, "save_every", save_every,
             f"a divisor of t_end = {t_end:g} s")
+    require(t_end / scene.dt < 2**31, "t_end", t_end, f"fewer than 2^31 steps of dt = {scene.dt:g} s")
     steps = max(1, math.ceil(save_every / scene.dt - 1e-9))
     return n_saves, steps, save_every / steps
 

@@ -90,19 +90,22 @@ def _close(x, grid: Grid):
 
 
 @jax.named_call
-def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer", solid=None):
+def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer", solid=None,
+               field_limiter: str | None = None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
         vel: nodal velocity [m/s] ``(*node_shape, dim)``; evf: ``shape``; fields: per-material
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
             rho: material density [kg/m^3] (uniform); solid: cells whose faces carry no flux
-            (walls of fixed shape), or None.
+            (walls of fixed shape), or None; limiter: for evf (the material interface);
+            field_limiter: for the cell fields and the nodal velocity (default ``limiter``).
     Returns (vel, evf, fields).
     """
     ngrid = _node_grid(grid)
     mass_n = _distinct(nodal_mass(evf, rho, grid), grid)
     mom = mass_n[..., None] * _distinct(vel, grid)
+    fl = field_limiter or limiter
     face_u = face_velocities(vel, grid)
     if solid is not None:
         face_u = [u * stencils.open_faces(solid, grid, a, u.dtype) for a, u in enumerate(face_u)]
@@ -114,11 +117,11 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             for a in order:
                 courant = face_u[a] * (dt / grid.dx) * stencils.wall_mask(grid, a, evf_.dtype)
                 evf_, fields_, vol_flux = remap.sweep(evf_, fields_, courant, None, None, grid, a,
-                                                      limiter, dilatation=False)
+                                                      limiter, dilatation=False, field_limiter=fl)
                 mass_flux = rho * grid.cell_volume * dual_flux(vol_flux, grid, a)
                 dual_cr = dual_flux(courant, grid, a)
                 v = mom_ / jnp.where(mass_ > 0, mass_, 1.0)[..., None]
-                v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, limiter)
+                v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
             return evf_, fields_, mass_, mom_

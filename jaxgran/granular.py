@@ -20,11 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import contact
-from .errors import require
+from .errors import is_number, require
 from .eulerian import face_velocities, remap_step
 from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt
 from .grid import Grid, solid_cells
 from .remap import convection_dt
+from .scheme import LIMITERS
 from .state import Kinematics
 
 WALLS = ("slip", "stick")
@@ -47,6 +48,8 @@ class GranularFlow:
         safety: the flow step must satisfy ``dt <= safety dx / c_p`` (elastic wave speed).
         geostatic: start from the at-rest stress of the bed (vertical stress ``-rho g depth``,
             horizontal ``K0`` times it with Jaky's ``K0 = 1 - sin(phi)``) instead of zero.
+        field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
+            velocity (default: the scheme's, which remaps the material fraction).
     """
 
     bodies: tuple = ()
@@ -57,16 +60,23 @@ class GranularFlow:
     damping: float = 0.0
     safety: float = 0.5
     geostatic: bool = True
+    field_limiter: str | None = None
     dynamic: ClassVar[bool] = True
 
     def __post_init__(self):
         object.__setattr__(self, "bodies", tuple(self.bodies))
+        require(isinstance(self.gravity, (tuple, list)) and all(is_number(g) for g in self.gravity),
+                "gravity", self.gravity, "finite components [m/s^2]")
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
         require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
         require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
-        require(self.hourglass >= 0, "hourglass", self.hourglass, "hourglass >= 0 [-]")
-        require(0 <= self.damping < 1, "damping", self.damping, "0 <= damping < 1 [-]")
-        require(0 < self.safety <= 1, "safety", self.safety, "0 < safety <= 1 [-]")
+        require(self.field_limiter is None or self.field_limiter in LIMITERS, "field_limiter",
+                self.field_limiter, f"None or one of {LIMITERS}")
+        require(is_number(self.hourglass) and self.hourglass >= 0, "hourglass", self.hourglass,
+                "hourglass >= 0 [-]")
+        require(is_number(self.damping) and 0 <= self.damping < 1, "damping", self.damping,
+                "0 <= damping < 1 [-]")
+        require(is_number(self.safety) and 0 < self.safety <= 1, "safety", self.safety, "0 < safety <= 1 [-]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a flow that does not fit ``grid``."""
@@ -161,7 +171,7 @@ class GranularFlow:
         ns, nc = state.conc.shape[0], flow.stress.shape[-1]
         fields = jnp.concatenate([state.conc, jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                    limiter=limiter)
+                                    limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         stress = jnp.where((m > VOID)[..., None], jnp.moveaxis(fields[ns:ns + nc], 0, -1), 0.0)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])

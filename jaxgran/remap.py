@@ -58,16 +58,18 @@ def face_values(q, courant, grid, axis: int, limiter: str):
     return up + 0.5 * (1.0 - jnp.abs(courant)) * slope
 
 
-def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool):
+def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool,
+          field_limiter: str | None = None):
     """One directional remap sweep of ``evf`` and ``conc`` by face Courant numbers ``courant``.
 
     ``conc`` may hold any per-material cell fields along its leading axis (concentrations,
     stress components, plastic strain): each rides on the material volume. ``full`` (evf > 1/2)
     and ``conc0`` are the indicator and fields frozen at the start of the step for the
-    dilatation term. Returns the new (evf, conc, volume flux).
+    dilatation term. ``field_limiter`` (default ``limiter``) limits the fields' face values.
+    Returns the new (evf, conc, volume flux).
     """
     vol_flux = courant * face_values(evf, courant, grid, axis, limiter)
-    spec_flux = vol_flux * face_values(conc, courant, grid, axis, limiter)
+    spec_flux = vol_flux * face_values(conc, courant, grid, axis, field_limiter or limiter)
     evf_new = evf - stencils.divergence(vol_flux, grid, axis)
     spec_new = evf * conc - stencils.divergence(spec_flux, grid, axis)
     if dilatation:

@@ -108,6 +108,7 @@ PARAM_KEYS = {
     "phi": Key("float", "deg", "Mohr-Coulomb friction angle (flow solver)"),
     "psi": Key("float", "deg", "dilation angle, psi <= phi (flow solver)"),
     "cohesion": Key("float", "Pa", "Mohr-Coulomb cohesion (flow solver)"),
+    "sigma_t": Key("float", "Pa", "tension cut-off, inf = the apex c cot(phi) (flow solver)"),
     "mu": Key("float", "-", "Coulomb wall friction coefficient (flow solver)"),
     "rpm": Key("float", "rev/min", "drum or rotation speed"),
     "fill": Key("float", "-", "filled fraction of the drum cross-section"),

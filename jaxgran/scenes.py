@@ -165,6 +165,20 @@ def prescribed_drum(diameter: float = 0.07, dx: float = 1.5e-3,
                  _scheme(scheme), up_axis=1, precision=precision)
 
 
+def _sizes(dx, least_cells: int, **lengths) -> None:
+    """Refuse non-numeric or non-positive lengths [m], and a ``dx`` [m] that leaves the smallest
+    of them fewer than ``least_cells`` cells or the box 2^31 cells or more."""
+    for name, value in lengths.items():
+        require(is_number(value) and value > 0, name, value, f"{name} > 0 [m]")
+    least = min(lengths.values())
+    require(is_number(dx) and dx > 0 and least / dx >= least_cells, "dx", dx,
+            f"0 < dx <= {least / least_cells:g} m ({least_cells} cells across the smallest feature)")
+    cells = 1.0
+    for value in lengths.values():
+        cells *= value / dx + 4
+    require(cells < 2**31, "dx", dx, "a grid under 2^31 cells")
+
+
 def _flow_dt(dx: float, safety: float, E: float = 1e6, nu: float = 0.3, rho: float = 930.0) -> float:
     """A flow step [s] 0.9 times the elastic limit for the default material (a stiffer
     material in the params is refused before the run with the dt it needs)."""
@@ -183,8 +197,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection"
     compressive limiter smears the free surface over several cells within a revolution, and
     the smeared, partly filled cells carry stress like a dense bed (a load-bearing halo that
     lifts the bed off the wall and stops it from rolling)."""
-    require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
-    require(diameter / dx >= 12, "dx", dx, f"dx <= diameter / 12 = {diameter / 12:g} m")
+    _sizes(dx, 12, diameter=diameter)
     r = 0.5 * diameter + 2 * dx
     grid = Grid.box([-r, -r], [r, r], dx)
     wall = MovingBody(Complement(Circle((0.0, 0.0), 0.5 * diameter)), RigidMotion((0.0, 0.0)),
@@ -204,10 +217,8 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
     (a symmetry plane, free slip) of a box ``length`` [m] long, released at rest with its
     at-rest stress onto a floor with Coulomb friction ``params.mu``; it spreads and comes to
     rest as a deposit (``jaxgran.bed.surface_height``, ``run_out``)."""
-    require(width > 0 and height > 0, "width", (width, height), "width, height > 0 [m]")
+    _sizes(dx, 4, width=width, height=height, length=length)
     require(length > width, "length", length, f"length > width = {width:g} m")
-    least = min(width, height)
-    require(least / dx >= 4, "dx", dx, f"dx <= min(width, height) / 4 = {least / 4:g} m")
     top = 1.25 * height
     grid = Grid.box([0.0, -2 * dx], [length, top], dx)
     floor = MovingBody(Box((-1.0, -1.0), (length + 1.0, 0.0)), RigidMotion((0.0, 0.0)),
@@ -227,10 +238,9 @@ def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx
     stress-free material that settles under gravity; ``damping`` (dynamic relaxation) brings
     it to rest. The walls' contact forces (``Trajectory.flow.force``) give the wall normal and
     shear stresses to compare with Janssen's solution."""
-    require(width > 0 and height > 0, "width", (width, height), "width, height > 0 [m]")
-    require(0 < fill_height <= height, "fill_height", fill_height,
+    _sizes(dx, 8, width=width, height=height)
+    require(is_number(fill_height) and 0 < fill_height <= height, "fill_height", fill_height,
             f"0 < fill_height <= height = {height:g} m")
-    require(width / dx >= 8, "dx", dx, f"dx <= width / 8 = {width / 8:g} m")
     pad = 2 * dx
     grid = Grid.box([-pad, -pad], [width + pad, height], dx)
     still = RigidMotion((0.5 * width, 0.0))
@@ -256,10 +266,11 @@ def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness
     at ``params.rpm``; ``gap`` [m] between the blade tips and the wall. Wall and blades have
     Coulomb friction ``params.mu``. The material starts stress-free; the blades compress it
     as they start."""
-    require(diameter > 0, "diameter", diameter, "diameter > 0 [m]")
-    require(0 < shaft < diameter / 2, "shaft", shaft, f"0 < shaft < diameter / 2 = {diameter / 2:g} m")
-    require(0 <= gap < diameter / 2 - shaft / 2, "gap", gap, "0 <= gap < (diameter - shaft) / 2 [m]")
-    require(blade_thickness / dx >= 2, "dx", dx, f"dx <= blade_thickness / 2 = {blade_thickness / 2:g} m")
+    _sizes(dx, 2, diameter=diameter, blade_thickness=blade_thickness)
+    require(is_number(shaft) and 0 < shaft < diameter / 2, "shaft", shaft,
+            f"0 < shaft < diameter / 2 = {diameter / 2:g} m")
+    require(is_number(gap) and 0 <= gap < diameter / 2 - shaft / 2, "gap", gap,
+            "0 <= gap < (diameter - shaft) / 2 [m]")
     R = 0.5 * diameter
     r = R + 2 * dx
     grid = Grid.box([-r, -r], [r, r], dx)
