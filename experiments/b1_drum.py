@@ -144,11 +144,11 @@ def main():
             keep15 = (scene, traj, depth, u, fields)
     if not quick:
         result["phi_scan"] = {}
-        for phi in (15.0, 25.0):
+        for phi in (25.0, 30.0):
             *_, mean, std = run_angle(exp, dx, 15.0, phi, 1e5, revs, f"phi{phi:g}")
             result["phi_scan"][f"{phi:g}"] = mean
         result["phi_scan"]["20"] = result["angle"]["15"]["mean_deg"]
-        phis = np.array([15.0, 20.0, 25.0])
+        phis = np.array([20.0, 25.0, 30.0])
         angs = np.array([result["phi_scan"][f"{p:g}"] for p in phis])
         rising = np.all(np.diff(angs) > 0)
         result["phi_for_dem_angle"] = float(np.interp(DEM_ANGLE, angs, phis)) if rising else None

@@ -145,6 +145,18 @@ def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
     return scatter(per_corner, grid)
 
 
+def bulk_viscous_stress(L, rho, wave_speed, dx: float, coefficient: float):
+    """Linear bulk viscosity, the explicit-dynamics damping of volumetric ringing: an isotropic
+    stress ``b1 rho c dx tr(L)`` [Pa] in stored form (added to the internal force only, never
+    to the material's stress), zero for ``b1 = 0``."""
+    d = L.shape[-1]
+    tr = jnp.trace(L, axis1=-2, axis2=-1)
+    p = coefficient * rho * wave_speed * dx * tr
+    n = 4 if d == 2 else 6
+    iso = jnp.asarray([1.0, 1.0, 1.0] + [0.0] * (n - 3), L.dtype)
+    return p[..., None] * iso
+
+
 def elastic_wave_speed(E, nu, rho):
     """P-wave speed sqrt((K + 4G/3) / rho) [m/s]."""
     return jnp.sqrt(E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / rho)
@@ -188,6 +200,7 @@ def lagrangian_step(
     hourglass: float = 0.05,
     damping: float = 0.0,
     mass_fraction=None,
+    bulk_viscosity: float = 0.0,
 ):
     """One explicit Lagrangian step on the fixed grid.
 
@@ -200,16 +213,16 @@ def lagrangian_step(
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
         mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
+        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (see :func:`bulk_viscous_stress`).
     Returns (FlowState, plastic shear rate per cell [1/s]); the stress is updated from the
     velocities at the start of the step (leapfrog).
     """
-    stress, deps_eq, gamma_dot = constitutive(
-        state.stress, velocity_gradient(state.vel, grid), dt, params, material
-    )
+    L = velocity_gradient(state.vel, grid)
+    stress, deps_eq, gamma_dot = constitutive(state.stress, L, dt, params, material)
     rho = params.rho
     mass = nodal_mass(evf if mass_fraction is None else mass_fraction, rho, grid)
-    force = internal_force(stress, evf, grid)
     c = elastic_wave_speed(params.E, params.nu, rho)
+    force = internal_force(stress + bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity), evf, grid)
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
     force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
     tiny = jnp.finfo(mass.dtype).tiny

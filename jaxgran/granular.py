@@ -29,7 +29,6 @@ from .scheme import LIMITERS
 from .state import Kinematics
 
 WALLS = ("slip", "stick")
-VOID = 1e-3  # cells with less material (mass fraction m) carry no stress: loose grains
 
 
 @dataclass(frozen=True)
@@ -50,6 +49,14 @@ class GranularFlow:
             horizontal ``K0`` times it with Jaky's ``K0 = 1 - sin(phi)``) instead of zero.
         field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
             velocity (default: the scheme's, which remaps the material fraction).
+        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
+            default), which damps the volumetric ringing of the elastic bed.
+        loose_fill: a cell filled less than this [-] keeps only the share ``m / loose_fill``
+            of its remapped stress. Material that the remap carries into an empty cell brings
+            the stress of the cell it left; without this, a thin surface layer pushes its outer
+            nodes with ~2 p / (rho dx) however little material it holds, the free surface
+            boils into a load-bearing halo and the drum bed turns as a blob instead of rolling
+            (B1: the steady angle and the layer depend on E; with 0.5 the rolling is steady).
     """
 
     bodies: tuple = ()
@@ -61,6 +68,8 @@ class GranularFlow:
     safety: float = 0.5
     geostatic: bool = True
     field_limiter: str | None = None
+    bulk_viscosity: float = 0.06
+    loose_fill: float = 0.5
     dynamic: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -77,6 +86,10 @@ class GranularFlow:
         require(is_number(self.damping) and 0 <= self.damping < 1, "damping", self.damping,
                 "0 <= damping < 1 [-]")
         require(is_number(self.safety) and 0 < self.safety <= 1, "safety", self.safety, "0 < safety <= 1 [-]")
+        require(is_number(self.bulk_viscosity) and self.bulk_viscosity >= 0, "bulk_viscosity",
+                self.bulk_viscosity, "bulk_viscosity >= 0 [-]")
+        require(is_number(self.loose_fill) and 0 <= self.loose_fill <= 1, "loose_fill", self.loose_fill,
+                "0 <= loose_fill <= 1 [-]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a flow that does not fit ``grid``."""
@@ -146,6 +159,7 @@ class GranularFlow:
         new, gamma_dot = lagrangian_step(
             flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
             hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
+            bulk_viscosity=self.bulk_viscosity,
         )
         mass = nodal_mass(flow.m, params.rho, grid)
         x = grid.nodes(evf.dtype)
@@ -173,7 +187,8 @@ class GranularFlow:
         vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                     limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
-        stress = jnp.where((m > VOID)[..., None], jnp.moveaxis(fields[ns:ns + nc], 0, -1), 0.0)
+        thin = jnp.clip(m / self.loose_fill, 0.0, 1.0) if self.loose_fill > 0 else (m > 0).astype(m.dtype)
+        stress = thin[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
         return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], flow=flow), ratio
