@@ -204,7 +204,9 @@ class SavedRun:
         solid: walls and bodies (boolean, grid shape) or ``None``;
         kinematics: static prescribed-flow fields (``velocity (dim, *grid)`` [m/s],
         ``gamma_dot`` [1/s]), empty when the file has none;
-        attrs: format and versions; path: the file read.
+        attrs: format and versions; path: the file read;
+        flow: the flow solver's series (``vel``, ``stress``, ``eps_p``, ``m``, ``gamma_dot``,
+        ``force``, ``torque``; see :data:`FLOW_FIELDS`) as a dict, or ``None``.
     """
 
     path: str
@@ -217,6 +219,7 @@ class SavedRun:
     solid: np.ndarray | None
     kinematics: dict
     attrs: dict
+    flow: dict | None = None
 
     @property
     def n_saves(self) -> int:
@@ -338,6 +341,7 @@ def _read(f, path: str) -> dict:
     gamma_dot = _dataset(f, "kinematics/gamma_dot", path, "f", grid.dim, shape, required=False)
     if gamma_dot is not None:
         kin["gamma_dot"] = gamma_dot
+    flow = _flow_group(f, path, grid, len(t))
     return {
         "t": t,
         "step": step,
@@ -349,7 +353,26 @@ def _read(f, path: str) -> dict:
         "attrs": {k: _attr(f, k) for k in ("format", "jaxgran_version", "jax_version")},
         "solid": None if solid is None else solid.astype(bool),
         "kinematics": kin,
+        "flow": flow,
     }
+
+
+def _flow_group(f, path: str, grid: Grid, n: int) -> dict | None:
+    """The flow solver's series (:data:`FLOW_FIELDS`), each ``n`` saves long, or None."""
+    if "flow" not in f:
+        return None
+    d = grid.dim
+    nodes = grid.node_shape
+    tails = {"vel": nodes + (d,), "stress": grid.shape + (4 if d == 2 else 6,), "eps_p": grid.shape,
+             "m": grid.shape, "force": nodes + (d,), "torque": None, "gamma_dot": grid.shape}
+    out = {}
+    for name, tail in tails.items():
+        ndim = 2 if tail is None else 1 + len(tail)
+        data = _dataset(f, f"flow/{name}", path, "f", ndim, tail)
+        if len(data) != n:
+            raise _bad(path, f"dataset 'flow/{name}' has {len(data)} saves, 't' has {n}")
+        out[name] = data
+    return out
 
 
 def saved_times(path) -> np.ndarray:
@@ -371,7 +394,8 @@ def load(path, *, as_trajectory: bool = False):
 
     Returns a dict with ``t``, ``step``, ``evf``, ``conc`` (NumPy arrays), ``grid`` (dict of
     ``shape``, ``dx``, ``origin``, ``periodic``), ``scene`` and ``params`` (dicts from the JSON
-    attributes), ``attrs``, ``solid`` (or ``None``) and ``kinematics`` (dict); with
+    attributes), ``attrs``, ``solid`` (or ``None``), ``kinematics`` (dict) and ``flow`` (the
+    flow solver's series, or ``None``); with
     ``as_trajectory=True``, a :class:`SavedRun` that :mod:`jaxgran.metrics` reads like a
     Trajectory.
 
@@ -410,5 +434,6 @@ def load(path, *, as_trajectory: bool = False):
         )
     except (OverflowError, TypeError, ValueError) as e:
         raise _bad(path, f"scene attribute unreadable: {e}") from None
-    keep = {k: data[k] for k in ("t", "step", "evf", "conc", "params", "solid", "kinematics", "attrs")}
+    names = ("t", "step", "evf", "conc", "params", "solid", "kinematics", "attrs", "flow")
+    keep = {k: data[k] for k in names}
     return SavedRun(path=path, scene=scene, **keep)

@@ -119,3 +119,13 @@ def test_3d_block_collapses_with_mass_conserved():
     v = np.asarray(traj.flow.vel)
     assert np.isfinite(v).all() and np.asarray(traj.flow.stress).shape[-1] == 6
     assert v[-1, ..., 2].min() < -0.01  # slumping
+
+
+def test_flow_series_read_back_from_hdf5(tmp_path):
+    scene = jg.scenes.column_collapse(width=0.02, height=0.02, length=0.06, dx=4e-3, precision="float64")
+    out = str(tmp_path / "c.h5")
+    traj = jg.simulate(scene, jg.Params(), 0.01, 0.005, progress=False, out=out)
+    run = jg.io.load(out, as_trajectory=True)
+    for name in jg.io.FLOW_FIELDS:
+        np.testing.assert_array_equal(run.flow[name], np.asarray(getattr(traj.flow, name)))
+    assert run.flow["torque"].shape == (3, 1)
