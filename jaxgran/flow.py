@@ -229,4 +229,6 @@ def lagrangian_step(
     occupied = mass > 1e-9 * jnp.max(mass)
     acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
     vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
-    return dataclasses.replace(state, vel=vel, stress=stress, eps_p=state.eps_p + deps_eq), gamma_dot
+    eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
+    stress = stress.astype(state.stress.dtype)
+    return dataclasses.replace(state, vel=vel, stress=stress, eps_p=eps_p), gamma_dot

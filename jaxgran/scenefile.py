@@ -93,6 +93,25 @@ FACTORY_KEYS = {
         "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom" or "mixed"'),
         "length": Key("float", "m", "axial length of a 3D drum (periodic axis); omit for 2D"),
     },
+    "drum": {
+        "diameter": Key("float", "m", "drum inner diameter"),
+        "dx": Key("float", "m", "cell size (diameter / dx >= 12)"),
+        "effects": Key("strs", "-",
+                       "flow first, then convection and any of diffusion, percolation, cahn_hilliard"),
+        "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom" or "mixed"'),
+        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager" or "elastic"'),
+        "safety": Key("float", "-", "flow step limit as a fraction of dx / c_p, (0, 1]"),
+        "hourglass": Key("float", "-", "viscous hourglass coefficient"),
+    },
+    "column_collapse": {
+        "width": Key("float", "m", "column width"),
+        "height": Key("float", "m", "column height"),
+        "length": Key("float", "m", "box length along the floor"),
+        "dx": Key("float", "m", "cell size (min(width, height) / dx >= 4)"),
+        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager" or "elastic"'),
+        "safety": Key("float", "-", "flow step limit as a fraction of dx / c_p, (0, 1]"),
+        "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
+    },
 }
 
 PARAM_KEYS = {

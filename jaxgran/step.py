@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 
 from .cahn_hilliard import cahn_hilliard, cahn_hilliard_dt
@@ -108,7 +109,8 @@ def compose(scene):
 
     def step(state, params, kin, dt):
         worst = jnp.zeros((), state.evf.dtype)
-        if coupled:
+        if coupled:  # the flow runs in the state's precision, whatever the params' dtype
+            params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, state.evf.dtype), params)
             flow, kin = scene.flow.lagrangian(state.flow, state.evf, params, scene.grid, state.t, dt)
             state = dataclasses.replace(state, flow=flow)
             worst = jnp.maximum(worst, (dt / scene.flow.dt_limit(params, scene.grid)).astype(worst.dtype))

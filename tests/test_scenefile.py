@@ -10,7 +10,8 @@ import jaxgran as jg
 from jaxgran import scenefile as sf
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = ("cahn_hilliard_box", "prescribed_drum", "pulse", "sheared_layer", "zalesak")
+SHIPPED = ("cahn_hilliard_box", "column_collapse", "drum", "prescribed_drum", "pulse", "sheared_layer",
+           "zalesak")
 
 
 def test_every_builtin_scene_is_shipped_and_parses():
@@ -90,7 +91,7 @@ def test_wrong_types_are_refused(override, field, message):
     ("params.chi=-1", "params.chi"), ("scene.dx=0.1", "scene.dx"),
     ("scheme.limiter=best", "scheme.limiter"), ("run.save_every=0.7", "run.save_every"),
     ("run.t_end=0", "run.t_end"), ("run.chunk_saves=0", "run.chunk_saves"),
-    ("scene.factory=drum", "scene.factory"),
+    ("scene.factory=blender", "scene.factory"),
 ])
 def test_out_of_range_values_name_the_key(override, field):
     with pytest.raises(jg.ParameterError) as e:
