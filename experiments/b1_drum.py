@@ -106,17 +106,18 @@ def coupled_mixing(exp, dx, chi, E):
     """Spin up one revolution, colour x < 0, follow ``revs`` revolutions with diffusion."""
     scene = drum(dx, ("flow", "convection", "diffusion"), E)
     params = jg.Params(phi=20.0, rpm=15.0, E=E, chi=chi, d_p=2e-3, rho=930.0)
-    spin = exp.simulate("coupled spin-up", scene, params, 4.0, 1.0)
+    spin_up = 2.0 if exp.quick else 4.0  # half a revolution in the quick mode
+    spin = exp.simulate("coupled spin-up", scene, params, spin_up, spin_up / 4)
     state = spin.final
     x = np.asarray(scene.grid.cell_centers()[0])
     red = np.clip(0.5 - x / scene.grid.dx, 0.0, 1.0)
     state = dataclasses.replace(state, conc=jnp.asarray(red[None], state.conc.dtype))
-    revs = 1 if exp.quick else 3
+    revs = 0.5 if exp.quick else 3
     n_saves, steps, dt = plan(scene, 4.0 * revs, 0.2)
     kin, _ = setup(scene, params)
     final, (t, evf, conc, _, _) = _chunk(scene, state, params, kin, n_saves, steps, dt)
     cat = lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)])  # noqa: E731
-    traj = jg.Trajectory(cat(state.t, t) - 4.0, cat(state.evf, evf), cat(state.conc, conc), final, scene)
+    traj = jg.Trajectory(cat(state.t, t) - spin_up, cat(state.evf, evf), cat(state.conc, conc), final, scene)
     return traj, np.asarray(dem_mixing_index(traj))
 
 
@@ -125,7 +126,7 @@ def main():
     quick = exp.quick
     dx = 5e-3 if quick else 3.5e-3
     rpms = (15.0,) if quick else (5.0, 15.0, 30.0)
-    revs = 1.5 if quick else 2.0
+    revs = 1.0 if quick else 2.0
     result = {"dx": dx, "E_scaled": 1e5, "angle": {}, "dem": {"angle": DEM_ANGLE, "layer": DEM_LAYER,
                                                              "u_surface_max": DEM_USURF}}
     curves = {}
@@ -217,7 +218,7 @@ def prescribed_mixing(exp, dx):
     scene = jg.scenes.prescribed_drum(dx=dx, effects=("diffusion", "convection"), dt=0.01,
                                       precision=PRECISION)
     params = jg.Params(fill=0.4, rpm=15.0, repose=29.0, layer_depth=9.5e-3, d_p=2e-3, chi=0.1)
-    t_end = 4.0 if exp.quick else 12.0
+    t_end = 2.0 if exp.quick else 12.0
     traj = exp.simulate("prescribed", scene, params, t_end, 0.2)
     return np.asarray(traj.t), np.asarray(dem_mixing_index(traj))
 
