@@ -7,6 +7,9 @@ with phi = 25 deg is fitted with ``jaxgran.calibrate`` (forward mode) from phi =
 the fitted phi, its error, the iterations and wall time, and the loss history; then checks
 the loss gradient against a central finite difference.
 
+The full mode then fits phi to the DEM's dynamic angle (29.0 deg at 15 rpm, shared/dem/drum40)
+on the same mesh: the angle over the second half of 1.25 revolutions.
+
 Run:  python experiments/c1c_fit_phi.py [--quick] [--out DIR]
 Writes DIR/c1c/result.json and fit.png.
 """
@@ -55,10 +58,32 @@ def main():
            "iterations_to_2pct": iters, "wall_s_fit": wall, "steps_per_run": steps,
            "angle_target": angle_true, "t": t, "loss_history": hist}
     res.update(gradient_check(scene, start_params, t_end, save_every, angle_true))
+    if not exp.quick:
+        res["dem"] = fit_to_dem(exp)
     figures(exp, fit, res)
     print(f"phi: 20 -> {phi:.3f} (true 25, error {100 * res['rel_error']:.2f} %) in {fit.iterations} steps, "
           f"{wall:.0f} s; d loss/d phi {res['grad']:.4g} vs FD {res['fd']:.4g}")
     exp.finish(res)
+
+
+def fit_to_dem(exp):
+    """phi such that the steady angle at 15 rpm is the DEM's 29.0 deg (shared/dem/drum40): the
+    angle at the saves of the last half of 1.25 revolutions (dx = 5 mm, E = 1e5 Pa, mu = 0.3)."""
+    dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
+    scene = jg.scenes.drum(dx=DX, effects=("flow", "convection"), dt=dt, precision=PRECISION)
+    t_end, save_every = 5.0, 0.25
+    t = np.arange(3.0, 5.0 + 1e-9, 0.25)
+    target = jg.Target("surface_angle", tuple(t.tolist()), (29.0,) * len(t))
+    params = jg.Params(phi=20.0, rpm=15.0, E=E, mu=0.3)
+    clock = time.perf_counter()
+    fit = jg.calibrate(scene, params, target, fit=("phi",), steps=15, t_end=t_end, save_every=save_every,
+                       optimizer=optax.adam(optax.exponential_decay(0.1, 5, 0.5)), mode="forward",
+                       progress=True)
+    x, y = fit.curves[0]
+    sel = np.asarray(x) >= 3.0
+    return {"phi_fit": float(fit.params.phi), "angle_fit": float(np.mean(np.asarray(y)[sel])),
+            "rmse_deg": float(np.sqrt(fit.loss[-1])), "iterations": fit.iterations,
+            "wall_s": time.perf_counter() - clock, "phi_history": np.asarray(fit.history["phi"])}
 
 
 def gradient_check(scene, params, t_end, save_every, values):
