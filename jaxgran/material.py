@@ -21,11 +21,11 @@ increment lies in the cone of the active flow directions: Clausen's boundary-pla
 from __future__ import annotations
 
 import functools
+import math
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .principal import ddot, deviator, identity, isotropic_map, n_components, principal_values, safe_sqrt
 from .principal import from_tensor as _from_tensor
@@ -120,7 +120,7 @@ def drucker_prager_parameters(phi, psi):
     sf, cf = jnp.sin(jnp.deg2rad(phi)), jnp.cos(jnp.deg2rad(phi))
     sg = jnp.sin(jnp.deg2rad(psi))
     root, den = jnp.sqrt(3.0 + sg * sg), 3.0 + sf * sg
-    return np.sqrt(3.0) * sf * root / den, np.sqrt(3.0) * sg / root, np.sqrt(3.0) * cf * root / den
+    return math.sqrt(3.0) * sf * root / den, math.sqrt(3.0) * sg / root, math.sqrt(3.0) * cf * root / den
 
 
 def yield_function(stress, phi, psi, cohesion, *, yield_surface="mohr_coulomb"):
@@ -166,7 +166,7 @@ def return_mapping(
         new, region = isotropic_map(stress, _mohr_coulomb, args)
     new = jnp.where((region == ELASTIC)[..., None], stress, new)  # elastic states bitwise unchanged
     deps_p = compliance(stress - new, args[0], args[1])
-    deps_eq = np.sqrt(2.0 / 3.0) * safe_sqrt(ddot(deps_p, deps_p), jnp.finfo(dtype).tiny)
+    deps_eq = math.sqrt(2.0 / 3.0) * safe_sqrt(ddot(deps_p, deps_p), jnp.finfo(dtype).tiny)
     return Plastic(stress=new, deps_p=deps_p, deps_eq=deps_eq, region=region)
 
 
