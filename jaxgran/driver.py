@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import InstabilityError, ParameterError, is_number, require
+from .flow import elastic_wave_speed
 from .state import State
 from .step import compose, stable_substeps
 
@@ -141,6 +142,7 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
     n_saves, steps, dt = plan(scene, t_end, save_every)
     kin, state = _setup(scene, params)
     check_stability(scene, state, params, kin, dt)
+    speed_limit = _speed_limit(scene, params)
     chunk_saves = chunk_saves or max(1, math.ceil(n_saves / 10))
     writer = io.RunWriter(out, scene, params, resume=resume, step_plan=(steps, dt)) if out else None
     ts, evfs, concs = ([np.asarray(x)[None]] for x in (state.t, state.evf, state.conc))
@@ -161,7 +163,7 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
         new, (t, evf, conc, ratio, flow) = _chunk(scene, state, params, kin, n, steps, dt)
         t, evf, conc, ratio = map(np.asarray, (t, evf, conc, ratio))
         flow = _flow_series(flow, np.asarray)
-        good = _good_saves(evf, conc, ratio, flow)
+        good = _good_saves(evf, conc, ratio, flow, speed_limit)
         steps_done = (done + 1 + np.arange(n)) * steps
         flow_good = None if flow is None else {k: v[:good] for k, v in flow.items()}
         if writer is not None and good > 0:
@@ -170,7 +172,8 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
         if good < n:
             bar.close()
             field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps,
-                                      None if flow is None else {k: v[good] for k, v in flow.items()})
+                                      None if flow is None else {k: v[good] for k, v in flow.items()},
+                                      speed_limit)
             raise InstabilityError(int(steps_done[good]), float(t[good]), field, detail)
         state = new
         done += n
@@ -193,21 +196,49 @@ def _flow_series(flow, convert):
     return None if flow is None else {k: convert(getattr(flow, k)) for k in FLOW_FIELDS}
 
 
-def _good_saves(evf, conc, ratio, flow=None) -> int:
-    ok = (np.isfinite(evf).reshape(len(evf), -1).all(1) & np.isfinite(conc).reshape(len(conc), -1).all(1)
-          & (ratio <= 1.0))
+EVF_TOL = 1e-6  # a save with evf > 1 + EVF_TOL is unstable
+
+
+def _speed_limit(scene, params) -> float:
+    """Largest credible nodal speed [m/s] of a flow run: half the elastic wave speed (a flow at
+    the wave speed has blown up); infinite without the flow solver."""
+    if "flow" not in scene.effects:
+        return math.inf
+    c = np.asarray(elastic_wave_speed(params.E, params.nu, params.rho), float)
+    return 0.5 * float(np.min(c))
+
+
+def _per_save(x, n):
+    return np.asarray(x).reshape(n, -1)
+
+
+def _good_saves(evf, conc, ratio, flow=None, speed_limit=math.inf) -> int:
+    n = len(evf)
+    ok = (np.isfinite(_per_save(evf, n)).all(1) & np.isfinite(_per_save(conc, n)).all(1)
+          & (ratio <= 1.0) & (np.nan_to_num(_per_save(evf, n), nan=0.0).max(1) <= 1 + EVF_TOL))
     if flow is not None:
         for k in ("vel", "stress"):
-            ok &= np.isfinite(flow[k]).reshape(len(ok), -1).all(1)
+            ok &= np.isfinite(_per_save(flow[k], n)).all(1)
+        ok &= np.nan_to_num(np.abs(_per_save(flow["vel"], n)), nan=0.0).max(1) <= speed_limit
     return int(np.argmin(ok)) if not ok.all() else len(ok)
 
 
-def _diagnose(evf, conc, ratio, cap, flow=None):
+def _diagnose(evf, conc, ratio, cap, flow=None, speed_limit=math.inf):
+    """(field, what and where) of the first failed check of one save."""
     for name, value in (("evf", evf), ("conc", conc)) + tuple((flow or {}).items()):
         bad = ~np.isfinite(value)
         if bad.any():
             where = np.argwhere(bad)[0].tolist()
             return name, f"non-finite in {np.count_nonzero(bad)} entries, first at index {where}"
+    if evf.max() > 1 + EVF_TOL:
+        where = list(np.unravel_index(np.argmax(evf), evf.shape))
+        return "evf", f"evf = {evf.max():.8g} > 1 + {EVF_TOL:g} at cell {[int(i) for i in where]}"
+    if flow is not None and np.abs(flow["vel"]).max() > speed_limit:
+        speed = np.abs(flow["vel"])
+        where = [int(i) for i in np.unravel_index(np.argmax(speed), speed.shape)]
+        return "vel", (f"|v| = {speed.max():.4g} m/s above half the elastic wave speed "
+                       f"({speed_limit:.4g} m/s) at node {where[:-1]}, component {where[-1]}: "
+                       "the kinetic energy has blown up")
     return "substeps", (f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap} "
                         "(or a flow step above its limit)")
 

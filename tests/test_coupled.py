@@ -129,3 +129,25 @@ def test_flow_series_read_back_from_hdf5(tmp_path):
     for name in jg.io.FLOW_FIELDS:
         np.testing.assert_array_equal(run.flow[name], np.asarray(getattr(traj.flow, name)))
     assert run.flow["torque"].shape == (3, 1)
+
+
+def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
+    """A flow whose nodal speed runs away past half the wave speed stops the run with the step,
+    time, field "vel" and the node; the good saves stay in the file."""
+    from jaxgran import granular
+
+    good = granular.GranularFlow.lagrangian
+
+    def runaway(self, flow, evf, params, grid, t, dt):
+        new, kin = good(self, flow, evf, params, grid, t, dt)
+        return dataclasses.replace(new, vel=jax.numpy.where(t > 0.006, 30.0, new.vel)), kin
+
+    monkeypatch.setattr(granular.GranularFlow, "lagrangian", runaway)
+    scene = jg.scenes.column_collapse(width=0.02, height=0.02, length=0.05, dx=5e-3, dt=1.9e-5,
+                                      precision="float64")
+    out = str(tmp_path / "bad.h5")
+    with pytest.raises(jg.InstabilityError) as e:
+        jg.simulate(scene, jg.Params(), 0.01, 0.002, progress=False, out=out, chunk_saves=5)
+    assert e.value.field == "vel" and "node" in str(e.value)
+    assert 0.006 < e.value.time <= 0.008 + 1e-9
+    assert len(jg.io.load(out)["t"]) == 4  # t = 0 .. 0.006
