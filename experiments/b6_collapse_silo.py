@@ -56,11 +56,11 @@ def mass_error(traj) -> float:
 
 
 def collapse(exp):
-    dx = 2e-3 if exp.quick else 1e-3
+    dx = 2.5e-3 if exp.quick else 1e-3
     W, H = 0.02, 0.04
     scene = jg.scenes.column_collapse(width=W, height=H, length=0.14, dx=dx, precision=PRECISION)
     params = jg.Params(phi=30.0, mu=0.5)
-    t_end = 0.5 if exp.quick else 0.6
+    t_end = 0.4 if exp.quick else 0.6
     traj = exp.simulate("collapse", scene, params, t_end, 0.02, h5="collapse.h5")
     solid = scene.flow.solid(scene.grid)
     h = np.asarray(bed.surface_height(traj.evf, scene.grid, solid))
@@ -101,7 +101,7 @@ def silo(exp):
     W, Hf, mu, phi = 0.06, 0.1, 0.4, 30.0
     scene = jg.scenes.silo(width=W, fill_height=Hf, dx=dx, precision=PRECISION)
     params = jg.Params(phi=phi, mu=mu)
-    t_end = 0.5 if exp.quick else 0.8
+    t_end = 0.4 if exp.quick else 0.8
     traj = exp.simulate("silo", scene, params, t_end, 0.05, h5="silo.h5")
     ys, sn, tau = wall_profile(traj.flow.force[-1], scene.grid, -1.5 * dx, 0.5 * dx)
     z = np.clip(Hf - ys, 0.0, None)

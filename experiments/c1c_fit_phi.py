@@ -32,7 +32,7 @@ DX, E, RPM = 5e-3, 1e5, 30.0
 
 def main():
     exp = start(__file__, __doc__)
-    steps = 1500 if exp.quick else 2000
+    steps = 1000 if exp.quick else 2000
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
     scene = jg.scenes.drum(dx=DX, effects=("flow", "convection"), dt=dt, precision=PRECISION)
     t_end = steps * dt
@@ -46,7 +46,7 @@ def main():
     clock = time.perf_counter()
     decaying = optax.adam(optax.exponential_decay(0.05, 10, 0.5))  # plain Adam overshoots and rings
     fit = jg.calibrate(scene, start_params, target, fit=("phi",), optimizer=decaying,
-                       steps=30 if exp.quick else 60, t_end=t_end, save_every=save_every, mode="forward",
+                       steps=12 if exp.quick else 60, t_end=t_end, save_every=save_every, mode="forward",
                        progress=True)
     wall = time.perf_counter() - clock
     phi = float(fit.params.phi)
