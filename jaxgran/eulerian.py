@@ -90,15 +90,14 @@ def _close(x, grid: Grid):
 
 
 @jax.named_call
-def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer", solid=None,
+def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
                field_limiter: str | None = None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
         vel: nodal velocity [m/s] ``(*node_shape, dim)``; evf: ``shape``; fields: per-material
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
-            rho: material density [kg/m^3] (uniform); solid: cells whose faces carry no flux
-            (walls of fixed shape), or None; limiter: for evf (the material interface);
+            rho: material density [kg/m^3] (uniform); limiter: for evf (the material interface);
             field_limiter: for the cell fields and the nodal velocity (default ``limiter``).
     Returns (vel, evf, fields).
     """
@@ -107,8 +106,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     mom = mass_n[..., None] * _distinct(vel, grid)
     fl = field_limiter or limiter
     face_u = face_velocities(vel, grid)
-    if solid is not None:
-        face_u = [u * stencils.open_faces(solid, grid, a, u.dtype) for a, u in enumerate(face_u)]
     axes = list(range(grid.dim))
 
     def run(order):
