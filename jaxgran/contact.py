@@ -22,8 +22,9 @@ def _normals(sdf, x):
     grad = jax.grad(lambda *p: sdf(p), argnums=tuple(range(len(x))))
     g = jax.vmap(grad)(*(xi.ravel() for xi in x))
     g = jnp.stack(g, axis=-1).reshape(x[0].shape + (len(x),))
-    norm = jnp.sqrt(jnp.sum(g**2, axis=-1, keepdims=True))
-    return g / jnp.where(norm > 0, norm, 1.0)
+    n2 = jnp.sum(g**2, axis=-1, keepdims=True)
+    norm = jnp.where(n2 > 0, jnp.sqrt(jnp.where(n2 > 0, n2, 1.0)), 1.0)
+    return g / norm
 
 
 def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | None = None):
@@ -46,7 +47,8 @@ def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | No
     vn = jnp.sum(rel * n, axis=-1, keepdims=True)
     approaching = touching & (vn < 0)
     rel_t = rel - vn * n
-    vt = jnp.sqrt(jnp.sum(rel_t**2, axis=-1, keepdims=True))
+    vt2 = jnp.sum(rel_t**2, axis=-1, keepdims=True)
+    vt = jnp.where(vt2 > 0, jnp.sqrt(jnp.where(vt2 > 0, vt2, 1.0)), 0.0)  # safe for AD at vt = 0
     # friction removes at most mu |vn| of the tangential speed (double-where: safe at vt = 0)
     keep = jnp.where(vt > 0, jnp.maximum(0.0, 1.0 - mu * (-vn) / jnp.where(vt > 0, vt, 1.0)), 0.0)
     new_rel = jnp.where(approaching, rel_t * keep, rel)

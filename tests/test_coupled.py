@@ -151,3 +151,18 @@ def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
     assert e.value.field == "vel" and "node" in str(e.value)
     assert 0.006 < e.value.time <= 0.008 + 1e-9
     assert len(jg.io.load(out)["t"]) == 4  # t = 0 .. 0.006
+
+
+def test_grad_wrt_rpm_finite_with_a_still_node_on_the_axis():
+    """The drum axis node is empty and still (wall speed omega r = 0 there): the contact's
+    tangential speed is 0 and its square root must not poison d/d(rpm) (it gave NaN)."""
+    from jaxgran import targets
+
+    scene = _drum(E=1e5, effects=("flow", "convection"))
+    dt = scene.dt
+
+    def angle(rpm):
+        traj = jg.simulate_pure(scene, jg.Params(E=1e5, rpm=rpm), 200 * dt, 100 * dt)
+        return targets.surface_angle(traj)[-1]
+
+    assert np.isfinite(float(jax.jit(jax.grad(angle))(15.0)))
