@@ -1,0 +1,534 @@
+"""Robustness: the hard-case stability matrix of the drum scenes.
+
+Shows: whether every hard case runs one revolution without NaN, with the bulk and species mass
+conserved to 1e-5, 0 <= c <= 1, evf <= 1 + 1e-6 and finite gradients, or is refused up front
+with a message naming the field and the allowed range. Two bases, one factor varied at a
+time, plus a few combinations:
+
+* flow: the flow-solver drum (``jg.scenes.drum``, D = 0.07 m, dx = 5 mm, effects flow +
+  convection + diffusion, E = 1e5 Pa stiffness scaling with dt = 0.9 of its elastic limit,
+  phi = 20 deg, mu = 0.3, 15 rpm, fill 40 %, chi = 0.1, float64); varied: phi in {1, 45, 89}
+  deg, mu in {0, 1e-4, 1}, Froude 3 (277 rpm, centrifuging), fill in {5, 95} %, chi in
+  {0, 1}, the coarsest (D / 12) and finest (2 mm, the scene's default) dx, float32. The
+  gradient is d(final surface angle)/d(phi, mu, fill, rpm, chi) over 300 flow steps.
+* transport: the prescribed rolling drum (``jg.scenes.prescribed_drum``, dx = 2 mm, effects
+  diffusion + percolation + convection, dt = 0.01 s at 15 rpm and 15 / rpm times that
+  otherwise, chi = 0.1, l_seg = 1e-4 m, float64); varied: chi in {0, 1}, l_seg = 5 mm,
+  fill in {5, 95} %, Froude 3, the coarsest (D / 12) and finest (1 mm, as in C1) dx,
+  float32, and Cahn-Hilliard (effects diffusion + cahn_hilliard + convection, b_seg = 0.03)
+  with zeta in {0, 8}. The gradient is d(final mixing index)/d(chi, l_seg, b_seg, zeta,
+  fill, rpm) over 20 steps.
+* refusal: inputs just outside the model (phi = 90 deg, fill = 100 %, dx > D / 12), which
+  must be refused with a ParameterError before anything runs.
+
+Full mode runs one revolution per case (at the case's own speed), quick mode a tenth of one.
+``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
+
+Run:  python experiments/robustness_matrix.py [--quick] [--out DIR]
+Writes DIR/robustness/result.json (one record per case) and the table: docs/robustness.md in
+full mode, DIR/robustness/robustness.md in quick mode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import time
+import traceback
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+import jax
+import numpy as np
+from common import log, plain, start
+
+import jaxgran as jg
+from jaxgran.driver import setup
+from jaxgran.flow import stable_dt
+from jaxgran.step import stable_substeps
+from jaxgran.targets import surface_angle
+
+DIAMETER = 0.07  # [m]
+RADIUS = 0.5 * DIAMETER
+G = 9.81  # [m/s^2]
+E_SCALED = 1e5  # stiffness scaling of the flow drum [Pa]
+COARSEST = DIAMETER / 12  # the drum scenes' coarsest allowed dx [m]
+FLOW_DX, FLOW_FINE = 5e-3, 2e-3  # [m]
+TRANSPORT_DX, TRANSPORT_FINE = 2e-3, 1e-3  # [m]
+TRANSPORT_DT, CH_DT = 0.01, 0.005  # [s] at 15 rpm (Cahn-Hilliard: its sub-step cap at zeta = 8)
+FLOW_EFFECTS = ("flow", "convection", "diffusion")
+MIX_EFFECTS = ("diffusion", "percolation", "convection")
+CH_EFFECTS = ("diffusion", "cahn_hilliard", "convection")
+SAVES = 10  # saves per run (one compiled chunk)
+FLOW_GRAD_STEPS, TRANSPORT_GRAD_STEPS = 300, 20
+
+MASS_TOL = 1e-5  # relative change of the bulk and species mass
+EVF_TOL = 1e-6  # evf <= 1 + EVF_TOL
+C_TOL = {"float64": 1e-12, "float32": 1e-6}  # round-off allowance: -C_TOL <= c, evf and c <= 1 + C_TOL
+
+FLOW_BASE = jg.Params(E=E_SCALED, phi=20.0, mu=0.3, rpm=15.0, fill=0.4, chi=0.1, d_p=2e-3)
+TRANSPORT_BASE = jg.Params(chi=0.1, l_seg=1e-4, b_seg=0.03, zeta=1.0, fill=0.4, rpm=15.0, repose=29.0,
+                           layer_depth=9.5e-3, d_p=2e-3)
+FLOW_GRAD_FIELDS = ("phi", "mu", "fill", "rpm", "chi")
+TRANSPORT_GRAD_FIELDS = ("chi", "l_seg", "b_seg", "zeta", "fill", "rpm")
+
+
+def froude_rpm(froude: float, radius: float = RADIUS) -> float:
+    """Drum speed [rpm] of Froude number omega^2 R / g."""
+    return math.sqrt(froude * G / radius) * 60.0 / (2.0 * math.pi)
+
+
+FR3 = froude_rpm(3.0)
+DOC = Path(__file__).resolve().parents[1] / "docs" / "robustness.md"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One hard case: ``kind`` "flow" or "transport" (its base), the Params changes from that
+    base, the mesh, the precision, the effects (None: the base's) and, for the refusal cases,
+    ``expect = "refused"``. ``default`` cases run in the default test suite."""
+
+    name: str
+    kind: str
+    changes: tuple = ()
+    dx: float | None = None
+    precision: str = "float64"
+    effects: tuple | None = None
+    expect: str = "ok"
+    default: bool = False
+    note: str = ""
+
+    @property
+    def base(self) -> jg.Params:
+        return FLOW_BASE if self.kind == "flow" else TRANSPORT_BASE
+
+    @property
+    def varied(self) -> str:
+        parts = [f"{k} = {v:g}" for k, v in self.changes]
+        if self.dx is not None:
+            parts.append(f"dx = {1e3 * self.dx:.3g} mm")
+        if self.precision != "float64":
+            parts.append(self.precision)
+        if self.effects is not None:
+            parts.append("+".join(self.effects))
+        return ", ".join(parts) or "(base)"
+
+
+def _flow(name, *changes, **kw):
+    return Case(name, "flow", tuple(changes), **kw)
+
+
+def _transport(name, *changes, **kw):
+    return Case(name, "transport", tuple(changes), **kw)
+
+
+CASES = (
+    _flow("flow/base"),
+    _flow("flow/phi=1", ("phi", 1.0)),
+    _flow("flow/phi=45", ("phi", 45.0)),
+    _flow("flow/phi=89", ("phi", 89.0)),
+    _flow("flow/mu=0", ("mu", 0.0)),
+    _flow("flow/mu=1e-4", ("mu", 1e-4)),
+    _flow("flow/mu=1", ("mu", 1.0)),
+    _flow("flow/Fr=3", ("rpm", FR3), note="centrifuging regime (omega^2 R / g = 3)"),
+    _flow("flow/fill=5%", ("fill", 0.05)),
+    _flow("flow/fill=95%", ("fill", 0.95)),
+    _flow("flow/chi=0", ("chi", 0.0)),
+    _flow("flow/chi=1", ("chi", 1.0)),
+    _flow("flow/dx=coarsest", dx=COARSEST),
+    _flow("flow/dx=finest", dx=FLOW_FINE),
+    _flow("flow/float32", precision="float32"),
+    _flow("flow/Fr=3+phi=45", ("rpm", FR3), ("phi", 45.0)),
+    _flow("flow/fill=95%+mu=1", ("fill", 0.95), ("mu", 1.0)),
+    _flow("flow/Fr=3+fill=95%+mu=1", ("rpm", FR3), ("fill", 0.95), ("mu", 1.0)),
+    _flow("flow/phi=89+float32", ("phi", 89.0), precision="float32"),
+    _flow("flow/fill=5%+dx=coarsest", ("fill", 0.05), dx=COARSEST),
+    _transport("transport/base"),
+    _transport("transport/chi=0", ("chi", 0.0)),
+    _transport("transport/chi=1", ("chi", 1.0)),
+    _transport("transport/l_seg=5mm", ("l_seg", 5e-3)),
+    _transport("transport/fill=5%", ("fill", 0.05)),
+    _transport("transport/fill=95%", ("fill", 0.95)),
+    _transport("transport/Fr=3", ("rpm", FR3),
+               note="the prescribed rolling-layer kinematics at a centrifuging speed"),
+    _transport("transport/dx=coarsest", dx=COARSEST),
+    _transport("transport/dx=finest", dx=TRANSPORT_FINE),
+    _transport("transport/float32", precision="float32"),
+    _transport("transport/CH zeta=0", ("zeta", 0.0), effects=CH_EFFECTS),
+    _transport("transport/CH zeta=8", ("zeta", 8.0), effects=CH_EFFECTS),
+    _transport("transport/l_seg=5mm+chi=1+float32", ("l_seg", 5e-3), ("chi", 1.0), precision="float32"),
+    _transport("transport/fill=95%+l_seg=5mm", ("fill", 0.95), ("l_seg", 5e-3)),
+    _transport("transport/CH zeta=8+fill=95%", ("zeta", 8.0), ("fill", 0.95), effects=CH_EFFECTS),
+    _transport("transport/fill=5%+dx=coarsest", ("fill", 0.05), dx=COARSEST, default=True),
+    _transport("transport/chi=1+l_seg=5mm+dx=coarsest", ("chi", 1.0), ("l_seg", 5e-3), dx=COARSEST,
+               default=True),
+    _flow("refusal/phi=90", ("phi", 90.0), expect="refused", default=True),
+    _flow("refusal/fill=100%", ("fill", 1.0), expect="refused", default=True),
+    _transport("refusal/dx>D/12", dx=DIAMETER / 11, expect="refused", default=True),
+)
+
+
+def scene_of(case: Case, params: jg.Params):
+    """The case's scene (ParameterError for a refused mesh)."""
+    if case.kind == "flow":
+        dx = case.dx or FLOW_DX
+        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
+        return jg.scenes.drum(diameter=DIAMETER, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
+                              precision=case.precision)
+    effects = case.effects or MIX_EFFECTS
+    dt = (CH_DT if "cahn_hilliard" in effects else TRANSPORT_DT) * min(1.0, 15.0 / max(abs(float(params.rpm)),
+                                                                                         1e-12))
+    scene = jg.scenes.prescribed_drum(diameter=DIAMETER, dx=case.dx or TRANSPORT_DX, effects=effects, dt=dt,
+                                      precision=case.precision)
+    # the step the driver would ask for: every operator within its sub-step cap (the prescribed
+    # shear rate is steady and c starts at 0 / 1, so the limits at t = 0 hold for the run)
+    kin, state = setup(scene, params)
+    h = min(float(v) for v in stable_substeps(scene, state, params, kin).values())
+    limit = 0.8 * scene.scheme.max_substeps * h
+    if dt > limit:
+        scale = 10.0 ** math.floor(math.log10(limit))
+        scene = dataclasses.replace(scene, dt=math.floor(limit / scale) * scale)
+    return scene
+
+
+@partial(jax.jit, static_argnames=("scene", "t_end", "save_every", "names"))
+def _flow_gradient(scene, params, t_end, save_every, names):
+    def angle(x):
+        traj = jg.simulate_pure(scene, params.replace(**x), t_end, save_every)
+        return surface_angle(traj)[-1]
+
+    return jax.grad(angle)({k: getattr(params, k) for k in names})
+
+
+@partial(jax.jit, static_argnames=("scene", "t_end", "save_every", "names"))
+def _transport_gradient(scene, params, t_end, save_every, names):
+    def mixing(x):
+        traj = jg.simulate_pure(scene, params.replace(**x), t_end, save_every)
+        return jg.metrics.mixing_index(traj)[-1]
+
+    return jax.grad(mixing)({k: getattr(params, k) for k in names})
+
+
+def gradient(case: Case, scene, params) -> dict:
+    """Gradients of the case's observable over a short run, field -> float."""
+    steps = FLOW_GRAD_STEPS if case.kind == "flow" else TRANSPORT_GRAD_STEPS
+    t_end = steps * scene.dt
+    fn, names = ((_flow_gradient, FLOW_GRAD_FIELDS) if case.kind == "flow"
+                 else (_transport_gradient, TRANSPORT_GRAD_FIELDS))
+    g = fn(scene, params, t_end, t_end / 2, names)
+    return {k: float(v) for k, v in g.items()}
+
+
+@dataclass
+class Record:
+    """What one case gave (floats are None where the run gave nothing)."""
+
+    name: str
+    kind: str
+    varied: str
+    expect: str
+    outcome: str = "?"
+    message: str = ""
+    dt: float | None = None
+    t_end: float | None = None
+    steps: int | None = None
+    mass_error: float | None = None
+    species_error: float | None = None
+    c_min: float | None = None
+    c_max: float | None = None
+    evf_min: float | None = None
+    evf_max: float | None = None
+    nan: bool | None = None
+    grad_finite: bool | None = None
+    grad: dict = field(default_factory=dict)
+    violations: list = field(default_factory=list)
+    wall_s: float = 0.0
+    grad_s: float = 0.0
+    note: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.outcome == self.expect
+
+
+def _first_violation(name, bad, t, value=None, evf=None):
+    """Where a per-save mask ``bad`` (saves, *cells) first holds: the save time, the cell index,
+    the value and evf there, and how many entries break it over the run."""
+    k = int(np.argmax(bad.reshape(len(bad), -1).any(1)))
+    where = tuple(np.argwhere(bad[k])[0].tolist())
+    text = f"{name}: first at t = {float(t[k]):.4g} s, cell {list(where)}"
+    if value is not None:
+        text += f", value {value[k][where]:.8g}"
+    if evf is not None:
+        text += f", evf {evf[k][where]:.3g}"
+    return text + f" ({int(bad.sum())} cell-saves in all)"
+
+
+def measure(rec: Record, traj, flow: bool, precision: str) -> None:
+    """Fill ``rec`` from a trajectory and list the criteria it breaks."""
+    t, evf, c = np.asarray(traj.t), np.asarray(traj.evf, float), np.asarray(traj.conc, float)
+    amount = np.asarray(traj.flow.m, float) if flow else evf  # the conserved material amount
+    mass = amount.reshape(len(amount), -1).sum(1)
+    species = (amount.reshape(len(c), 1, -1) * c.reshape(len(c), c.shape[1], -1)).sum(-1)
+    mass_err = np.abs(mass / mass[0] - 1)
+    species_err = np.abs(species / species[0] - 1).max(1)
+    rec.mass_error, rec.species_error = float(mass_err.max()), float(species_err.max())
+    fields = {"evf": evf, "conc": c}
+    if flow:
+        fields.update(vel=np.asarray(traj.flow.vel), stress=np.asarray(traj.flow.stress), m=amount)
+    rec.nan = not all(np.isfinite(f).all() for f in fields.values())
+    rec.c_min, rec.c_max = float(np.nanmin(c)), float(np.nanmax(c))
+    rec.evf_min, rec.evf_max = float(np.nanmin(evf)), float(np.nanmax(evf))
+    tol = C_TOL[precision]
+    v = rec.violations
+    for label, f in fields.items():
+        if not np.isfinite(f).all():
+            v.append(_first_violation(f"non-finite {label}", ~np.isfinite(f), t))
+    if not rec.mass_error <= MASS_TOL:
+        v.append(f"mass error {rec.mass_error:.3g} > {MASS_TOL:g}: first at t = "
+                 f"{t[int(np.argmax(mass_err > MASS_TOL))]:.4g} s")
+    if not rec.species_error <= MASS_TOL:
+        v.append(f"species mass error {rec.species_error:.3g} > {MASS_TOL:g}: first at t = "
+                 f"{t[int(np.argmax(species_err > MASS_TOL))]:.4g} s")
+    if not (rec.c_min >= -tol and rec.c_max <= 1 + tol):
+        out = ((c < -tol) | (c > 1 + tol))[:, 0]
+        v.append(_first_violation(f"c outside [0, 1] (min {rec.c_min:.3g}, max - 1 = {rec.c_max - 1:.2g})",
+                                  out, t, c[:, 0], evf))
+    if not (rec.evf_min >= -tol and rec.evf_max <= 1 + EVF_TOL):
+        out = (evf < -tol) | (evf > 1 + EVF_TOL)
+        v.append(_first_violation(f"evf outside [0, 1 + {EVF_TOL:g}]", out, t, evf))
+
+
+def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True) -> Record:
+    """Run ``case`` for ``fraction`` of a revolution (at its own speed) and check the criteria:
+    outcome "ok" (all hold), "refused" (a ParameterError before the run: the model or the
+    scene does not take these inputs) or "failed" (a criterion broken, an instability or any
+    other exception)."""
+    rec = Record(case.name, case.kind, case.varied, case.expect, note=case.note)
+    t0 = time.perf_counter()
+    try:
+        params = case.base.replace(**dict(case.changes))
+        scene = scene_of(case, params)
+        period = 60.0 / abs(float(params.rpm))
+        rec.t_end, rec.dt = fraction * period, scene.dt
+        n_steps = math.ceil(rec.t_end / SAVES / scene.dt - 1e-9) * SAVES
+        rec.steps = n_steps
+        traj = jg.simulate(scene, params, rec.t_end, rec.t_end / SAVES, chunk_saves=SAVES, progress=False)
+    except jg.ParameterError as e:
+        rec.outcome, rec.message = "refused", str(e)
+        rec.wall_s = time.perf_counter() - t0
+        return rec
+    except jg.InstabilityError as e:
+        rec.outcome, rec.message, rec.nan = "failed", f"InstabilityError: {e}", True
+        rec.violations.append(f"instability at step {e.step} (t = {e.time:.4g} s), field '{e.field}'")
+        rec.wall_s = time.perf_counter() - t0
+        return rec
+    except Exception as e:  # an unhelpful raw exception is a failure of its own
+        rec.outcome, rec.message = "failed", f"raw {type(e).__name__}: {e}"
+        rec.violations.append(traceback.format_exc(limit=3))
+        rec.wall_s = time.perf_counter() - t0
+        return rec
+    measure(rec, traj, case.kind == "flow", case.precision)
+    rec.wall_s = time.perf_counter() - t0
+    if with_gradient:
+        t1 = time.perf_counter()
+        try:
+            rec.grad = gradient(case, scene, params)
+            bad = [k for k, g in rec.grad.items() if not math.isfinite(g)]
+            rec.grad_finite = not bad
+            if bad:
+                rec.violations.append(f"non-finite gradient wrt {', '.join(bad)}")
+        except Exception as e:
+            rec.grad_finite = False
+            rec.violations.append(f"gradient raised {type(e).__name__}: {e}")
+        rec.grad_s = time.perf_counter() - t1
+    rec.outcome = "failed" if rec.violations else "ok"
+    rec.message = "; ".join(rec.violations)
+    return rec
+
+
+def _num(x, fmt):
+    return "-" if x is None else "0" if x == 0 else format(x, fmt)
+
+
+def _flag(x):
+    return "-" if x is None else ("yes" if x else "no")
+
+
+def table(records: list[Record]) -> str:
+    """The results as a Markdown table."""
+    head = ("| case | varied | outcome | mass err | species err | c min | c max - 1 | evf max - 1 | NaN | "
+            "grad finite | wall [s] |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in records:
+        outcome = r.outcome if r.passed else f"**{r.outcome}** (expected {r.expect})"
+        c1 = None if r.c_max is None else r.c_max - 1
+        e1 = None if r.evf_max is None else r.evf_max - 1
+        lines.append(
+            f"| {r.name} | {r.varied} | {outcome} | {_num(r.mass_error, '.1e')} | "
+            f"{_num(r.species_error, '.1e')} | {_num(r.c_min, '.2g')} | {_num(c1, '.1e')} | "
+            f"{_num(e1, '.1e')} | {_flag(r.nan)} | {_flag(r.grad_finite)} | {r.wall_s + r.grad_s:.1f} |")
+    return "\n".join(lines)
+
+
+# Diagnoses of the failure modes met so far, each printed where a failing case shows its symptom
+# (made by hand with jax_debug_nans and per-step VJPs; see the experiment's report).
+DIAGNOSES = (
+    ("contact-sqrt", lambda r: r.kind == "flow" and _bad_grads(r) == ["rpm"],
+     "d/d(rpm) is NaN: `contact.apply_contact` takes `vt = sqrt(sum(rel_t**2))` without a safe "
+     "square root; at a node whose velocity relative to the wall is exactly zero (the node on the "
+     "drum axis when it is empty: wall velocity omega r = 0, velocity 0) reverse mode gives "
+     "0 * inf = NaN in the cotangent of the wall velocity, hence of rpm. The material velocity "
+     "there is masked by the Lagrangian step's `where`, so d/d(phi, mu, fill) stay finite, and "
+     "where the axis node holds material (fill 95 %) d/d(rpm) is finite too."),
+    ("remap-mass", lambda r: r.kind == "flow" and {"phi", "mu"} <= set(_bad_grads(r)),
+     "Every gradient is NaN: `eulerian.remap_step` divides `mom_ / jnp.where(mass_ > 0, mass_, 1.0)` "
+     "between its directional sweeps; near the free surface the intermediate nodal mass is positive "
+     "but exponentially small (down to 1e-155 at step 64 of the 2 mm float64 drum; in float32 "
+     "already at step 2), so the reverse-mode term -mom / mass^2 overflows (mass^2 underflows to "
+     "0) and the NaN reaches the cotangents of vel and m, hence every parameter (jax_debug_nans "
+     "points at that line). The forward run is unaffected: the final velocity uses a 1e-12 "
+     "relative threshold."),
+    ("ch-bounds",
+     lambda r: "cahn_hilliard" in r.varied and r.c_min is not None and (r.c_min < 0 or r.c_max > 1),
+     "c leaves [0, 1] under Cahn-Hilliard: the fourth-order explicit update has no maximum "
+     "principle, and psi' is evaluated at c clamped to [1e-3, 1 - 1e-3], which cuts off the "
+     "logarithmic barrier that keeps c inside (0, 1); the gradient-energy term -kappa lap(c) "
+     "(kappa = zeta d_p^2) overshoots at the sharp initial colour interface, and nothing brings "
+     "c back."),
+    ("float32-mass",
+     lambda r: "float32" in r.varied and r.species_error is not None and r.species_error > MASS_TOL,
+     "Species mass drifts in float32 (the bulk mass m does not): the remap sweep "
+     "(`remap.sweep`) and the transport update (`transport._update_conc`) recompute c = (species "
+     "volume) / evf only where evf > 1e3 eps and keep the old c elsewhere; 1e3 eps is 1.2e-4 in "
+     "float32 (2.2e-13 in float64), so every free-surface cell that the remap drains below 1.2e-4 "
+     "creates or loses species volume. With the threshold at 1e3 times the smallest normal float "
+     "instead, the float32 drum's drift over one revolution drops from 2.6e-4 to 5.7e-6."))
+
+
+def _bad_grads(r: Record) -> list:
+    return sorted(k for k, g in r.grad.items() if g is None or not math.isfinite(g))
+
+
+def diagnosis(r: Record) -> list:
+    """The ids of the diagnoses whose symptom a failing record shows."""
+    return [key for key, hit, _ in DIAGNOSES if not r.passed and hit(r)]
+
+
+def revision() -> str:
+    """The commit the matrix ran at (with '+' when jaxgran/ had changes not committed)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        run = partial(subprocess.run, cwd=root, capture_output=True, text=True, timeout=10)
+        head = run(["git", "rev-parse", "--short", "HEAD"]).stdout.strip()
+        dirty = run(["git", "status", "--porcelain", "--", "jaxgran"]).stdout.strip()
+        return (head or "unknown") + ("+" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def document(records: list[Record], quick: bool, wall_s: float) -> str:
+    """docs/robustness.md: the cases, the criteria, the command, the table and the failures."""
+    n_ok = sum(r.passed for r in records)
+    mode = "quick mode, a tenth of a revolution per case" if quick else "full mode, one revolution per case"
+    out = [
+        "# Robustness: the hard-case matrix",
+        "",
+        f"Generated by `python experiments/robustness_matrix.py` ({mode}; {wall_s / 60:.0f} min on two "
+        f"shared CPU cores, most of it compiling; jaxgran at commit {revision()}); do not edit by hand. "
+        "It also writes "
+        "`out/robustness/result.json` (one record per case). The same cases are the tests of "
+        "`tests/test_hard_cases.py`: a reduced set in the default suite, the whole matrix with "
+        "`python -m pytest -q -m hard`.",
+        "",
+        "## Cases",
+        "",
+        "Two bases, one factor varied at a time, plus a few combinations:",
+        "",
+        f"* **flow**: the flow-solver drum `jg.scenes.drum` (D = 70 mm, dx = {1e3 * FLOW_DX:g} mm, "
+        "effects flow + convection + diffusion), stiffness scaling E = 1e5 Pa with dt = 0.9 of its "
+        "elastic limit, phi = 20 deg, mu = 0.3, 15 rpm, fill 40 %, chi = 0.1, float64. Froude 3 "
+        f"(omega^2 R / g) is {FR3:.1f} rpm, the centrifuging regime: a valid case for the flow "
+        "solver, which has no rolling-regime assumption. The coarsest dx is the scene's limit "
+        f"D / 12 = {1e3 * COARSEST:.2f} mm, the finest {1e3 * FLOW_FINE:g} mm (the scene's default).",
+        f"* **transport**: the prescribed rolling drum `jg.scenes.prescribed_drum` (dx = "
+        f"{1e3 * TRANSPORT_DX:g} mm, effects diffusion + percolation + convection, dt = "
+        f"{TRANSPORT_DT:g} s at 15 rpm and 15 / rpm times that above, chi = 0.1, l_seg = 0.1 mm, "
+        "float64); the CH cases use diffusion + cahn_hilliard + convection with b_seg = 0.03 and "
+        f"dt = {CH_DT:g} s (zeta = 8 needs under 0.0097 s at 16 sub-steps). The coarsest dx is "
+        f"D / 12, the finest {1e3 * TRANSPORT_FINE:g} mm (the finest mesh of experiment C1). The "
+        "prescribed kinematics are those of the rolling regime: at Froude 3 the case checks the "
+        "numerics only (a real drum centrifuges there; `RollingDrum` does not refuse the speed).",
+        "* **refusal**: inputs just outside what the model takes; they must be refused before "
+        "anything runs.",
+        "",
+        "## Criteria",
+        "",
+        f"A case is **ok** when its run of one revolution at its own speed, saved {SAVES} times, has:",
+        "",
+        "* no NaN or Inf in evf and c (and, in flow scenes, the velocity, the stress and the mass "
+        "fraction m), and no `jg.InstabilityError`;",
+        "* the bulk mass (the sum of `flow.m` in flow scenes, of evf in transport scenes) and the "
+        f"species mass (the sum of m c, or evf c) conserved to a relative {MASS_TOL:g};",
+        f"* 0 <= c <= 1 and evf >= 0 in every cell and save, with a round-off allowance of "
+        f"{C_TOL['float64']:g} in float64 and {C_TOL['float32']:g} in float32;",
+        f"* evf <= 1 + {EVF_TOL:g};",
+        "* finite gradients (reverse mode, `jax.grad` of `simulate_pure`) over a short run: flow, "
+        f"d(final surface angle)/d({', '.join(FLOW_GRAD_FIELDS)}) over {FLOW_GRAD_STEPS} steps; "
+        f"transport, d(final mixing index)/d({', '.join(TRANSPORT_GRAD_FIELDS)}) over "
+        f"{TRANSPORT_GRAD_STEPS} steps.",
+        "",
+        "**refused** means a `jg.ParameterError` before the run, whose message names the field and "
+        "the allowed range; **failed** means a criterion broken, an instability or any other "
+        "exception (listed below with the diagnosis). The wall time includes compilation (shared "
+        "between the cases of one scene and step plan) and the gradient.",
+        "",
+        f"## Results: {n_ok} of {len(records)} cases as expected",
+        "",
+        table(records),
+        "",
+    ]
+    failed = [r for r in records if not r.passed]
+    if failed:
+        out += ["## Failures", "", "Each with the first symptom (time, cell) and the diagnosis below.", ""]
+        for r in failed:
+            keys = diagnosis(r)
+            out.append(f"* **{r.name}**: {r.message}" + (f" [{', '.join(keys)}]" if keys else ""))
+        out.append("")
+        used = [(key, text) for key, _, text in DIAGNOSES if any(key in diagnosis(r) for r in failed)]
+        if used:
+            out += ["### Diagnoses", ""]
+            out += [f"* **{key}**: {text}" for key, text in used]
+            out.append("")
+    notes = [r for r in records if r.passed and (r.outcome == "refused" or r.note)]
+    if notes:
+        out += ["## Refusals and notes", ""]
+        out += [f"* **{r.name}** ({r.outcome}): " + "; ".join(x for x in (r.message, r.note) if x)
+                for r in notes]
+        out.append("")
+    return "\n".join(out)
+
+
+def main():
+    exp = start(__file__, __doc__)
+    fraction = 0.1 if exp.quick else 1.0
+    records = []
+    for case in CASES:
+        rec = run_case(case, fraction)
+        records.append(rec)
+        log(f"[robustness] {case.name}: {rec.outcome} ({rec.wall_s:.1f} + {rec.grad_s:.1f} s) "
+            f"{rec.message[:200]}")
+    wall = time.perf_counter() - exp.started
+    text = document(records, exp.quick, wall)
+    doc = Path(exp.path("robustness.md")) if exp.quick else DOC
+    doc.write_text(text)
+    print(table(records))
+    exp.finish({"fraction": fraction, "criteria": {"mass": MASS_TOL, "evf": EVF_TOL, "c": C_TOL},
+                "doc": str(doc), "as_expected": sum(r.passed for r in records), "cases": len(records),
+                "records": [plain(vars(r)) for r in records]})
+
+
+if __name__ == "__main__":
+    main()
