@@ -260,7 +260,7 @@ def _first_violation(name, bad, t, value=None, evf=None):
     where = tuple(np.argwhere(bad[k])[0].tolist())
     text = f"{name}: first at t = {float(t[k]):.4g} s, cell {list(where)}"
     if value is not None:
-        text += f", value {value[k][where]:.8g}"
+        text += f", value {value[k][where]:.12g}"
     if evf is not None:
         text += f", evf {evf[k][where]:.3g}"
     return text + f" ({int(bad.sum())} cell-saves in all)"
@@ -398,6 +398,11 @@ DIAGNOSES = (
      "logarithmic barrier that keeps c inside (0, 1); the gradient-energy term -kappa lap(c) "
      "(kappa = zeta d_p^2) overshoots at the sharp initial colour interface, and nothing brings "
      "c back."),
+    ("float32-c",
+     lambda r: "float32" in r.varied and r.c_max is not None and "cahn_hilliard" not in r.varied
+     and (r.c_max > 1 + C_TOL["float32"] or r.c_min < -C_TOL["float32"]),
+     "c passes 1 by a few float32 ulps in a single cell and save: the "
+     "rounding of c = (species volume) / evf, which nothing clips; not traced further."),
     ("float32-mass",
      lambda r: "float32" in r.varied and r.species_error is not None and r.species_error > MASS_TOL,
      "Species mass drifts in float32 (the bulk mass m does not): the remap sweep "
@@ -418,11 +423,11 @@ def diagnosis(r: Record) -> list:
 
 
 def revision() -> str:
-    """The commit the matrix ran at (with '+' when jaxgran/ had changes not committed)."""
+    """The last commit that changed jaxgran/ (with '+' when it has changes not committed)."""
     root = Path(__file__).resolve().parents[1]
     try:
         run = partial(subprocess.run, cwd=root, capture_output=True, text=True, timeout=10)
-        head = run(["git", "rev-parse", "--short", "HEAD"]).stdout.strip()
+        head = run(["git", "log", "-1", "--format=%h", "--", "jaxgran"]).stdout.strip()
         dirty = run(["git", "status", "--porcelain", "--", "jaxgran"]).stdout.strip()
         return (head or "unknown") + ("+" if dirty else "")
     except (OSError, subprocess.SubprocessError):
