@@ -105,6 +105,7 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     mass_n = _distinct(nodal_mass(evf, rho, grid), grid)
     mom = mass_n[..., None] * _distinct(vel, grid)
     fl = field_limiter or limiter
+    tiny = 1e-12 * jnp.max(mass_n)
     face_u = face_velocities(vel, grid)
     axes = list(range(grid.dim))
 
@@ -117,7 +118,10 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                                                       limiter, dilatation=False, field_limiter=fl)
                 mass_flux = rho * grid.cell_volume * dual_flux(vol_flux, grid, a)
                 dual_cr = dual_flux(courant, grid, a)
-                v = mom_ / jnp.where(mass_ > 0, mass_, 1.0)[..., None]
+                # nodes with next to no mass have no velocity to carry (and 1/mass^2 in the
+                # reverse pass would overflow): the same relative threshold as the final velocity
+                live = (mass_ > tiny)[..., None]
+                v = jnp.where(live, mom_ / jnp.where(live, mass_[..., None], 1.0), 0.0)
                 v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
@@ -130,7 +134,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     else:
         carry = jax.lax.cond(parity % 2 == 0, run(axes), run(axes[::-1]), carry)
     evf, fields, mass_n, mom = carry
-    tiny = 1e-12 * jnp.max(mass_n)
     vel = jnp.where((mass_n > tiny)[..., None], mom / jnp.where(mass_n > tiny, mass_n, 1.0)[..., None], 0.0)
     return _close(vel, grid), evf, fields
 
