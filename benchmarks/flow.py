@@ -54,7 +54,6 @@ import copy
 import dataclasses
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
@@ -64,7 +63,7 @@ jax.config.update("jax_enable_x64", True)  # before any array exists; float32 ca
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from common import emit  # noqa: E402  (benchmarks/common.py, beside this script)
+from common import emit, print_machine  # noqa: E402  (benchmarks/common.py, beside this script)
 from jax import lax  # noqa: E402
 from transport import Timer, llc_bytes, triad  # noqa: E402  (benchmarks/transport.py)
 
@@ -379,11 +378,7 @@ def main(argv=None) -> dict:
     quick = args.quick
     target_s, repeats = (0.1, 5) if quick else (0.25, 9)
     t_start = time.perf_counter()
-    load = os.getloadavg()
-    print(f"jax {jax.__version__}, backend {jax.default_backend()}, {os.cpu_count()} CPUs "
-          f"({platform.machine()}); quick={quick}; load average {load[0]:.2f}")
-    if load[0] > 0.5 * (os.cpu_count() or 1):
-        print("note: the machine is busy with other work; timings are best-of-N but may be low")
+    load = print_machine(quick)
 
     # as benchmarks/transport.py: 256 MiB per array, and 8 MiB per array (in the caches)
     llc = llc_bytes()

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import time
 
 import jax
@@ -39,7 +38,7 @@ jax.config.update("jax_enable_x64", True)  # before any array exists; every arra
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from common import emit  # noqa: E402  (benchmarks/common.py, beside this script)
+from common import emit, print_machine  # noqa: E402  (benchmarks/common.py, beside this script)
 from jax import lax  # noqa: E402
 
 from jaxgran import Grid, Kinematics, Params, Scheme, State  # noqa: E402
@@ -351,11 +350,7 @@ def main(argv=None) -> dict:
     # short calls, many repeats: the best of many is robust to a noisy (shared) machine
     target_s, repeats = (0.1, 5) if quick else (0.25, 9)
     t_start = time.perf_counter()
-    load = os.getloadavg()
-    print(f"jax {jax.__version__}, backend {jax.default_backend()}, {os.cpu_count()} CPUs "
-          f"({platform.machine()}); quick={quick}; load average {load[0]:.2f}")
-    if load[0] > 0.5 * (os.cpu_count() or 1):
-        print("note: the machine is busy with other work; timings are best-of-N but may be low")
+    load = print_machine(quick)
 
     # 256 MiB per array (768 MiB in all), several times any private cache; a shared
     # last-level cache a VM reports may be larger, but the in-cache line below shows where

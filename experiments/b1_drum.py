@@ -82,6 +82,17 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
             "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
 
 
+def bed_rotation_ratio(scene, vel_nodes, evf, omega):
+    """Angular speed of the bed's lower part (full cells below y = -18 mm) over the drum's:
+    below 1 when the bed slips on the wall (the DEM's passive layer turns at 0.97)."""
+    v = bed.cell_velocity(vel_nodes)
+    x, y = (np.asarray(c) for c in scene.grid.cell_centers())
+    r = np.hypot(x, y)
+    vt = (-y * v[..., 0] + x * v[..., 1]) / np.maximum(r, 1e-12)
+    sel = (np.asarray(evf) > 0.9) & (y < -0.018)
+    return float(np.sum(vt[sel] * r[sel]) / np.sum(r[sel] ** 2) / omega)
+
+
 def dem_velocity_error(scene, vel_nodes, evf):
     """RMS difference [m/s] of the cell velocity against the DEM's 2.5 mm field, at DEM cells
     with solid fraction > 0.3 inside our bed (evf > 1/2), and the DEM field itself."""
@@ -141,7 +152,8 @@ def main():
                                "mass_error": float(abs(np.asarray(traj.flow.m).sum((1, 2)) /
                                                        np.asarray(traj.flow.m)[0].sum() - 1).max()),
                                "evf_max": float(np.asarray(traj.evf).max()),
-                               "shear": shear_in_layer(scene, traj, mean, 4.0)}
+                               "shear": shear_in_layer(scene, traj, mean, 4.0),
+                               "bed_rotation_ratio": bed_rotation_ratio(scene, vel, evf, rpm * np.pi / 30)}
             keep15 = (scene, traj, depth, u, fields)
     if not quick:
         result["phi_scan"] = {}
