@@ -5,19 +5,19 @@ between its parts, and wall-clock time per simulated second of the B1 drum besid
 
 It prints figures and asserts nothing about them. It reports:
 
-1. cell-updates per second of the flow step (``compose`` of ``("flow", "convection")``: the
+1. cell-updates per second of the flow step (``compose`` of ``("mechanics", "convection")``: the
    Lagrangian phase with body contact, then the remap) on the B1 drum
    (``jaxgran.scenes.drum``, D = 70 mm) at dx = 3.5, 2 and 1 mm, and on a 3D box of 16^3 and
    32^3 cells (``--quick``: 3.5 and 2 mm, 16^3), in float32 and float64. A cell update is one
    cell of the whole grid (the drum's wall cells too) advanced by one step. The box
    (:func:`box_scene`) is periodic along x and y with stick walls at floor and lid, no bodies,
    and a bed filling its lower half at rest with its at-rest stress;
-2. the split of one coupled step (``("flow", "convection", "diffusion")``, drum at dx = 2 mm,
+2. the split of one coupled step (``("mechanics", "convection", "diffusion")``, drum at dx = 2 mm,
    float32) between ``lagrangian_step``, contact (``apply_contact`` and its torque, with the
    nodal mass it needs), the remap and diffusion, each timed alone, as fractions of the
    composed step; in the same rounds the flow step of item 1 (what diffusion adds inside the
    composed step) and, without ``--quick``, the whole Lagrangian phase
-   (``GranularFlow.lagrangian``: the first two plus the masking and the face velocities of the
+   (``GranularMechanics.lagrangian``: the first two plus the masking and the face velocities of the
    kinematics);
 3. the bytes a flow step must move at the least (:func:`min_bytes_per_step`) per second, as a
    fraction of the best STREAM triad (``transport.triad``: NumPy or JAX) of the same run, with
@@ -68,18 +68,18 @@ from jax import lax  # noqa: E402
 from transport import Timer, llc_bytes, triad  # noqa: E402  (benchmarks/transport.py)
 
 from jaxgran import Grid, Params, Scheme  # noqa: E402
-from jaxgran.bodies import Box  # noqa: E402
-from jaxgran.contact import apply_contact, torque  # noqa: E402
-from jaxgran.driver import setup  # noqa: E402
-from jaxgran.flow import lagrangian_step, nodal_mass, stable_dt  # noqa: E402
-from jaxgran.granular import GranularFlow  # noqa: E402
-from jaxgran.initial import Region  # noqa: E402
-from jaxgran.scenes import Scene, drum  # noqa: E402
-from jaxgran.step import compose  # noqa: E402
-from jaxgran.transport import diffusion, diffusivity  # noqa: E402
+from jaxgran.geometry.shapes import Box  # noqa: E402
+from jaxgran.mechanics.contact import apply_contact, torque  # noqa: E402
+from jaxgran.mechanics.granular import GranularMechanics  # noqa: E402
+from jaxgran.mechanics.lagrangian import lagrangian_step, nodal_mass, stable_dt  # noqa: E402
+from jaxgran.run.driver import setup  # noqa: E402
+from jaxgran.run.step import compose  # noqa: E402
+from jaxgran.setup.initial import Region  # noqa: E402
+from jaxgran.setup.scenes import Scene, drum  # noqa: E402
+from jaxgran.transport.diffusion import diffusion, diffusivity  # noqa: E402
 
-FLOW = ("flow", "convection")  # the flow step
-COUPLED = ("flow", "convection", "diffusion")  # the coupled step of the B1 mixing run
+FLOW = ("mechanics", "convection")  # the flow step
+COUPLED = ("mechanics", "convection", "diffusion")  # the coupled step of the B1 mixing run
 DTYPES = ("float32", "float64")
 
 DIAMETER = 0.07  # drum diameter [m] (B1, drum40)
@@ -129,7 +129,7 @@ def box_scene(n: int, name: str) -> Scene:
     c = 1 for x below half the side), no bodies."""
     side = n * BOX_DX
     grid = Grid((n, n, n), BOX_DX, periodic=(True, True, False))
-    flow = GranularFlow(gravity=(0.0, 0.0, -9.81), walls="stick")
+    flow = GranularMechanics(gravity=(0.0, 0.0, -9.81), walls="stick")
     bed = Region(Box((-side, -side, -side), (2 * side, 2 * side, BOX_FILL * side)),
                  split_axis=0, split_at=0.5 * side)
     return Scene("flow_box", grid, flow, bed, FLOW, flow_dt(BOX_DX), Scheme(limiter="superbee"),
@@ -145,7 +145,7 @@ def min_bytes_per_step(state) -> int:
     every temporary. Per cell (nodes ~ cells) that is 2 x 9 values in 2D (72 B in float32,
     144 B in float64) and 2 x 12 in 3D (96 B, 192 B).
     """
-    f = state.flow
+    f = state.mechanics
     return 2 * (f.vel.nbytes + f.stress.nbytes + f.eps_p.nbytes + f.m.nbytes + state.conc.nbytes)
 
 
@@ -174,20 +174,20 @@ def behind_barrier(step):
 
 
 def lagrangian_phase(scene):
-    """``GranularFlow.lagrangian`` (Lagrangian step, contact, kinematics); carry (state, kin)."""
+    """``GranularMechanics.lagrangian`` (Lagrangian step, contact, kinematics); carry (state, kin)."""
 
     def step(carry, params, _, dt, k):
         state, kin = carry
-        flow, kin = scene.flow.lagrangian(state.flow, state.evf, params, scene.grid, state.t, dt)
-        return dataclasses.replace(state, flow=flow, t=(state.t + dt).astype(state.t.dtype)), kin
+        flow, kin = scene.motion.lagrangian(state.mechanics, state.evf, params, scene.grid, state.t, dt)
+        return dataclasses.replace(state, mechanics=flow, t=(state.t + dt).astype(state.t.dtype)), kin
 
     return behind_barrier(step)
 
 
 def lagrangian_part(scene):
-    """``jaxgran.flow.lagrangian_step`` as ``GranularFlow.lagrangian`` calls it; carry
-    (FlowState, evf, gamma_dot)."""
-    gf, grid = scene.flow, scene.grid
+    """``jaxgran.mechanics.lagrangian.lagrangian_step`` as ``GranularMechanics.lagrangian`` calls it; carry
+    (MechanicsState, evf, gamma_dot)."""
+    gf, grid = scene.motion, scene.grid
 
     def step(carry, params, _, dt, k):
         flow, evf, _ = carry
@@ -200,9 +200,9 @@ def lagrangian_part(scene):
 
 
 def contact_part(scene):
-    """Contact with every body as ``GranularFlow.lagrangian`` applies it (the nodal mass,
+    """Contact with every body as ``GranularMechanics.lagrangian`` applies it (the nodal mass,
     ``apply_contact`` at mid-step, the force and its torque); carry (vel, m, t, force, torque)."""
-    gf, grid = scene.flow, scene.grid
+    gf, grid = scene.motion, scene.grid
 
     def step(carry, params, _, dt, k):
         vel, m, t, _, _ = carry
@@ -222,12 +222,12 @@ def contact_part(scene):
 
 
 def remap_part(scene):
-    """``GranularFlow.remap`` (the coupled ``"convection"``); carry (state, kin)."""
+    """``GranularMechanics.remap`` (the coupled ``"convection"``); carry (state, kin)."""
     s = scene.scheme
 
     def step(carry, params, _, dt, k):
         state, kin = carry
-        state, ratio = scene.flow.remap(state, params, kin, scene.grid, dt, s.limiter, s.cfl)
+        state, ratio = scene.motion.remap(state, params, kin, scene.grid, dt, s.limiter, s.cfl)
         return dataclasses.replace(state, step=state.step + 1,
                                    substep_ratio=ratio.astype(state.substep_ratio.dtype)), kin
 
@@ -242,7 +242,7 @@ def diffusion_part(scene):
     def step(carry, params, _, dt, k):
         state, kin = carry
         D = diffusivity(kin.gamma_dot, params.chi, params.d_p)
-        conc, ratio = diffusion(state.flow.m, state.conc, kin, scene.grid, dt, D,
+        conc, ratio = diffusion(state.mechanics.m, state.conc, kin, scene.grid, dt, D,
                                 safety=s.diffusion_safety, max_substeps=s.max_substeps)
         ratio = ratio.astype(state.substep_ratio.dtype)
         return dataclasses.replace(state, conc=conc, substep_ratio=ratio), kin
@@ -293,7 +293,7 @@ def bench_scene(scene, target_s, repeats, triads) -> tuple[dict, Timer, tuple]:
             timer, (state, params, kin, dt))
 
 
-PHASE = "Lagrangian phase"  # GranularFlow.lagrangian: lagrangian_step + contact + kinematics
+PHASE = "Lagrangian phase"  # GranularMechanics.lagrangian: lagrangian_step + contact + kinematics
 PARTS = ("lagrangian_step", "contact", "remap", "diffusion")
 FLOW_ONLY = "flow step (composed, no diffusion)"
 
@@ -320,7 +320,7 @@ def breakdown(dx, target_s, repeats, flow_timer: Timer, with_phase: bool) -> tup
             timers[PHASE] = Timer(lagrangian_phase(scene), (state, kin), params, kin, dt, target_s)
             timers[PHASE].sample()
             kin = timers[PHASE].out[1]  # the kinematics of a Lagrangian phase from that state
-        flow, evf = state.flow, state.evf
+        flow, evf = state.mechanics, state.evf
         carries = {
             "lagrangian_step": (lagrangian_part, (flow, evf, kin.gamma_dot)),
             "contact": (contact_part, (flow.vel, flow.m, state.t, flow.force, flow.torque)),
@@ -392,7 +392,7 @@ def main(argv=None) -> dict:
         print(f"{t['dtype']:>8} {t['mib_per_array']:>10.0f} {t['numpy_gbs']:>11.2f} "
               f"{t['jax_gbs']:>9.2f}" + ("" if t["correct"] else "  WRONG RESULT"))
 
-    print("\nFlow step compose(('flow', 'convection')): bytes at the least per cell "
+    print("\nFlow step compose(('mechanics', 'convection')): bytes at the least per cell "
           "(see min_bytes_per_step), fractions of the big / in-cache triad")
     print(f"{'case':>12} {'grid':>9} {'dtype':>8} {'compile s':>9} {'steps':>6} {'ms/step':>8} "
           f"{'Mcell/s':>8} {'B/cell':>6} {'GB/s':>6} {'of triad':>8} {'in-cache':>8} {'fusions':>7}")
@@ -462,7 +462,7 @@ def main(argv=None) -> dict:
         b1["cases"][label] = rows
 
     figures = {
-        "benchmark": "flow", "quick": quick, "jax": jax.__version__,
+        "benchmark": "mechanics", "quick": quick, "jax": jax.__version__,
         "backend": jax.default_backend(), "cpus": os.cpu_count(), "llc_bytes": llc,
         "load_avg_start": load[0], "load_avg_end": os.getloadavg()[0],
         "params": "jaxgran.Params() (E=1e6, nu=0.3, rho=930, phi=20, mu=0.3, rpm=15, chi=0)",

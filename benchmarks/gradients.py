@@ -62,8 +62,8 @@ def _case(spec: dict) -> dict:
     import jax.numpy as jnp
 
     import jaxgran as jg
-    from jaxgran.driver import plan, setup
-    from jaxgran.step import compose
+    from jaxgran.run.driver import plan, setup
+    from jaxgran.run.step import compose
 
     scene = jg.scenes.prescribed_drum(
         dx=DX,

@@ -42,11 +42,11 @@ from common import emit, print_machine  # noqa: E402  (benchmarks/common.py, bes
 from jax import lax  # noqa: E402
 
 from jaxgran import Grid, Kinematics, Params, Scheme, State  # noqa: E402
-from jaxgran.prescribed import face_velocity_from_streamfunction  # noqa: E402
-from jaxgran.remap import convection  # noqa: E402
-from jaxgran.scenes import Scene  # noqa: E402
-from jaxgran.step import compose, stable_substeps  # noqa: E402
-from jaxgran.transport import diffusion, diffusivity, percolation  # noqa: E402
+from jaxgran.run.step import compose, stable_substeps  # noqa: E402
+from jaxgran.setup.prescribed import face_velocity_from_streamfunction  # noqa: E402
+from jaxgran.setup.scenes import Scene  # noqa: E402
+from jaxgran.transport.advection import convection  # noqa: E402
+from jaxgran.transport.diffusion import diffusion, diffusivity, percolation  # noqa: E402
 
 EFFECTS = ("percolation", "diffusion", "convection")
 SIZES_FULL = ((256, 256), (512, 512), (1024, 1024), (128, 128, 128))

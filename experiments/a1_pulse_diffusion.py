@@ -19,9 +19,9 @@ import numpy as np
 from common import PRECISION, fit_order, start
 
 import jaxgran as jg
-from jaxgran import plot
-from jaxgran.driver import plan
-from jaxgran.initial import gaussian_pulse
+from jaxgran.io import plot
+from jaxgran.run.driver import plan
+from jaxgran.setup.initial import gaussian_pulse
 
 D_MAIN = 1e-3  # [m^2/s]
 D_NARROW = 1e-4  # [m^2/s]

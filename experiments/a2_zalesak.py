@@ -16,8 +16,8 @@ import numpy as np
 from common import PRECISION, fit_order, start
 
 import jaxgran as jg
-from jaxgran import plot
-from jaxgran.scheme import LIMITERS
+from jaxgran.core.scheme import LIMITERS
+from jaxgran.io import plot
 
 T_END = 1.0  # one turn at 60 rpm [s]
 DT = 0.01  # driver step [s]; the remap sub-steps to its CFL limit inside it

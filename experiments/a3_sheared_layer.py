@@ -23,7 +23,7 @@ import numpy as np
 from common import PRECISION, fit_order, start
 
 import jaxgran as jg
-from jaxgran import plot
+from jaxgran.io import plot
 
 HEIGHT = 0.05  # [m]
 CHI, D_P, L_SEG = 0.1, 2e-3, 4e-5

@@ -18,8 +18,8 @@ import numpy as np
 from common import PRECISION, start
 
 import jaxgran as jg
-from jaxgran import plot
-from jaxgran.cahn_hilliard import cahn_hilliard_dt, d2psi, free_energy
+from jaxgran.io import plot
+from jaxgran.transport.cahn_hilliard import cahn_hilliard_dt, d2psi, free_energy
 
 N, LENGTH = 64, 0.064  # cells per side, box side [m]
 MODE, AMPLITUDE = 4, 1e-3
@@ -64,7 +64,7 @@ def spinodal(exp, t_end: float):
     scene = jg.scenes.cahn_hilliard_box(N, LENGTH, 2, 0.0, 1, noise=0.05, dt=DT,
                                         precision=PRECISION)
     traj = exp.simulate("spinodal 2D", scene, PARAMS, t_end, t_end / 40, h5="spinodal.h5")
-    solid = scene.flow.solid(scene.grid)
+    solid = scene.motion.solid(scene.grid)
     energy = np.array([float(free_energy(c[0], e, solid, scene.grid, PARAMS.theta, KAPPA))
                        for c, e in zip(traj.conc, traj.evf)])
     mass = np.asarray(traj.conc[:, 0]).sum(axis=(1, 2)) * scene.grid.cell_volume

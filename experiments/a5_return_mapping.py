@@ -30,8 +30,8 @@ from common import log, start
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from jaxgran import material as mat
-from jaxgran.principal import from_tensor
+from jaxgran.mechanics import material as mat
+from jaxgran.mechanics.principal import from_tensor
 
 E, NU = 1e6, 0.3  # [Pa], [-]
 K, G = mat.elastic_moduli(E, NU)

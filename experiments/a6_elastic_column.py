@@ -29,14 +29,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import jaxgran as jg
-from jaxgran import flow
-from jaxgran.grid import Grid
+from jaxgran.core.grid import Grid
+from jaxgran.mechanics import lagrangian
 
 E, NU, RHO, G = 1e6, 0.3, 1500.0, 9.81  # [Pa], [-], [kg/m^3], [m/s^2]
 PARAMS = jg.Params(E=E, nu=NU, rho=RHO)
 HEIGHT = 0.1  # column height [m]
 K0 = NU / (1 - NU)
-C_P = float(flow.elastic_wave_speed(E, NU, RHO))  # [m/s]
+C_P = float(lagrangian.elastic_wave_speed(E, NU, RHO))  # [m/s]
 PULSE_AT, PULSE_WIDTH, PULSE_V = 0.3, 0.01, 1e-3  # release height [m], 1/e half-width [m], peak [m/s]
 TRAVEL, PROBE = 0.075, 0.1  # peak travel per leg [m]; probe distance above the release [m]
 
@@ -64,16 +64,16 @@ def column(exp, dim, ny, steps):
             fixed[tuple(idx) + (a,)] = True
     fixed[(slice(None),) * (dim - 1) + (0,)] = True  # fixed base
     gravity = (0.0,) * (dim - 1) + (-G,)
-    dt = float(flow.stable_dt(E, NU, RHO, dx, 0.5))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, dx, 0.5))
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        out = flow.lagrangian_step(s, evf, grid, dt, PARAMS, gravity, jnp.asarray(fixed), damping=0.02)
+        out = lagrangian.lagrangian_step(s, evf, grid, dt, PARAMS, gravity, jnp.asarray(fixed), damping=0.02)
         return out[0], None
 
     run = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])
     final = timed(exp, f"column {dim}D ny={ny}, {steps} steps", run,
-                  flow.FlowState.at_rest(grid, jnp.float64))
+                  lagrangian.MechanicsState.at_rest(grid, jnp.float64))
     line = np.asarray(final.stress[(1,) * (dim - 1)])  # (ny, components) up the middle column
     return grid.axis_coords(dim - 1), line[:, dim - 1], line[:, 0], float(jnp.abs(final.vel).max())
 
@@ -94,7 +94,7 @@ def pulse(exp, dx):
     grid = Grid((2, round(0.6 / dx)), dx)
     fixed = np.zeros(grid.node_shape + (2,), bool)
     fixed[0, :, 0] = fixed[-1, :, 0] = True
-    dt = float(flow.stable_dt(E, NU, RHO, dx, 0.5))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, dx, 0.5))
     legs = round(TRAVEL / (C_P * dt))
     z = grid.axis_coords(1, "node")
     v0 = lambda x: PULSE_V * np.exp(-(((x - PULSE_AT) / PULSE_WIDTH) ** 2))  # noqa: E731
@@ -104,11 +104,12 @@ def pulse(exp, dx):
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        s = flow.lagrangian_step(s, evf, grid, dt, PARAMS, (0.0, 0.0), jnp.asarray(fixed), hourglass=0.0)[0]
+        s = lagrangian.lagrangian_step(s, evf, grid, dt, PARAMS, (0.0, 0.0), jnp.asarray(fixed),
+                                       hourglass=0.0)[0]
         return s, s.vel[1, probe, 1]
 
     run = jax.jit(lambda s: jax.lax.scan(body, s, None, length=legs))
-    s0 = flow.FlowState(jnp.asarray(vel), jnp.zeros(grid.shape + (4,)), jnp.zeros(grid.shape))
+    s0 = lagrangian.MechanicsState(jnp.asarray(vel), jnp.zeros(grid.shape + (4,)), jnp.zeros(grid.shape))
     s1, h1 = timed(exp, f"pulse dx={dx:g}, leg 1 ({legs} steps)", run, s0)
     s2, h2 = timed(exp, f"pulse dx={dx:g}, leg 2", run, s1)
 

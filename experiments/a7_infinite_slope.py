@@ -31,14 +31,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import jaxgran as jg
-from jaxgran import flow
-from jaxgran.grid import Grid
+from jaxgran.core.grid import Grid
+from jaxgran.mechanics import lagrangian
 
 E, NU, RHO, G = 1e6, 0.3, 1500.0, 9.81  # [Pa], [-], [kg/m^3], [m/s^2]
 DX, NZ = 2.5e-3, 20  # cell size [m], cells across the layer
 STATIC_SPEED, FLOWING_SPEED = 1e-3, 1e-2  # [m/s] thresholds of the verdict
 GRID = Grid((4, NZ), DX, periodic=(True, False))
-DT = float(flow.stable_dt(E, NU, RHO, DX, 0.5))
+DT = float(lagrangian.stable_dt(E, NU, RHO, DX, 0.5))
 
 
 def davis(phi, psi):
@@ -55,15 +55,16 @@ def make_run(steps):
     evf = jnp.ones(GRID.shape)
 
     def run(params, gravity):
-        mass = flow.nodal_mass(evf, params.rho, GRID)[:-1]  # node 4 is node 0 (periodic)
+        mass = lagrangian.nodal_mass(evf, params.rho, GRID)[:-1]  # node 4 is node 0 (periodic)
 
         def body(s, _):
-            s, _ = flow.lagrangian_step(s, evf, GRID, DT, params, gravity, jnp.asarray(fixed),
+            s, _ = lagrangian.lagrangian_step(s, evf, GRID, DT, params, gravity, jnp.asarray(fixed),
                                         material="mohr_coulomb")
             vx = s.vel[:-1, :, 0]
             return s, (jnp.mean(vx[:, -1]), jnp.sum(mass * vx) / jnp.sum(mass), jnp.mean(s.vel[:-1, -1, 1]))
 
-        final, out = jax.lax.scan(body, flow.FlowState.at_rest(GRID, jnp.float64), None, length=steps)
+        rest = lagrangian.MechanicsState.at_rest(GRID, jnp.float64)
+        final, out = jax.lax.scan(body, rest, None, length=steps)
         return *out, final.vel
 
     return jax.jit(run)

@@ -28,14 +28,14 @@ from common import PRECISION, dem_csv, dem_mixing_index, log, shared_dir, start
 
 import jaxgran as jg
 from jaxgran import bed
-from jaxgran.driver import _chunk, plan, setup
-from jaxgran.flow import stable_dt
+from jaxgran.mechanics.lagrangian import stable_dt
+from jaxgran.run.driver import _chunk, plan, setup
 
 X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
 DEM_ANGLE, DEM_LAYER, DEM_USURF = 29.0, 0.00987, 0.185
 
 
-def drum(dx, effects=("flow", "convection"), E=1e5):
+def drum(dx, effects=("mechanics", "convection"), E=1e5):
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, dx, 0.5))
     return jg.scenes.drum(dx=dx, effects=effects, dt=dt, precision=PRECISION)
 
@@ -45,7 +45,7 @@ def run_angle(exp, dx, rpm, phi, E, revs, label):
     period = 60.0 / rpm
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=0.3, rho=930.0, fill=0.4)
     traj = exp.simulate(label, scene, params, revs * period, period / 20, h5=f"{label}.h5")
-    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, scene.flow.solid(scene.grid)))
+    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, scene.motion.solid(scene.grid)))
     last = np.asarray(traj.t) >= (revs - 0.5) * period
     return scene, traj, ang, float(ang[last].mean()), float(ang[last].std())
 
@@ -53,7 +53,7 @@ def run_angle(exp, dx, rpm, phi, E, revs, label):
 def layer_stats(scene, traj, angle, period):
     """Time-averaged (last half revolution) downslope profile through the axis."""
     last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
-    vel = np.asarray(traj.flow.vel)[last].mean(0)
+    vel = np.asarray(traj.mechanics.vel)[last].mean(0)
     evf = np.asarray(traj.evf)[last].mean(0)
     depth, u = bed.downslope_profile(vel, evf, scene.grid, angle)
     return vel, evf, depth, u, bed.layer_thickness(depth, u), float(np.max(u)) if len(u) else float("nan")
@@ -64,11 +64,11 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
     the cells less than ``depth_max`` [m] below the fitted free surface, next to the share of
     material there."""
     last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
-    gd = np.asarray(traj.flow.gamma_dot)[last].mean(0)
-    m = np.asarray(traj.flow.m)[last].mean(0)
+    gd = np.asarray(traj.mechanics.gamma_dot)[last].mean(0)
+    m = np.asarray(traj.mechanics.m)[last].mean(0)
     x, y = (np.asarray(c) for c in scene.grid.cell_centers())
     h = np.asarray(bed.surface_height(jnp.asarray(np.asarray(traj.evf)[last].mean(0)), scene.grid,
-                                      scene.flow.solid(scene.grid)))
+                                      scene.motion.solid(scene.grid)))
     cols = (scene.grid.axis_coords(0) >= X_RANGE[0]) & (scene.grid.axis_coords(0) <= X_RANGE[1])
     xs = scene.grid.axis_coords(0)[cols]
     slope, icept = np.polyfit(xs, h[cols], 1)
@@ -115,7 +115,7 @@ def dem_velocity_error(scene, vel_nodes, evf):
 
 def coupled_mixing(exp, dx, chi, E):
     """Spin up one revolution, colour x < 0, follow ``revs`` revolutions with diffusion."""
-    scene = drum(dx, ("flow", "convection", "diffusion"), E)
+    scene = drum(dx, ("mechanics", "convection", "diffusion"), E)
     params = jg.Params(phi=20.0, rpm=15.0, E=E, chi=chi, d_p=2e-3, rho=930.0)
     spin_up = 2.0 if exp.quick else 4.0  # half a revolution in the quick mode
     spin = exp.simulate("coupled spin-up", scene, params, spin_up, spin_up / 4)
@@ -149,8 +149,8 @@ def main():
             vel, evf, depth, u, layer, umax = layer_stats(scene, traj, mean, 4.0)
             cmp, fields = dem_velocity_error(scene, vel, evf)
             result["rpm15"] = {"layer_thickness_m": layer, "u_surface_max_m_s": umax, "velocity_vs_dem": cmp,
-                               "mass_error": float(abs(np.asarray(traj.flow.m).sum((1, 2)) /
-                                                       np.asarray(traj.flow.m)[0].sum() - 1).max()),
+                               "mass_error": float(abs(np.asarray(traj.mechanics.m).sum((1, 2)) /
+                                                       np.asarray(traj.mechanics.m)[0].sum() - 1).max()),
                                "evf_max": float(np.asarray(traj.evf).max()),
                                "shear": shear_in_layer(scene, traj, mean, 4.0),
                                "bed_rotation_ratio": bed_rotation_ratio(scene, vel, evf, rpm * np.pi / 30)}
@@ -189,7 +189,7 @@ def figures(exp, curves, keep15, mix_traj, M, result):
     fig.savefig(exp.path("angle.png"), dpi=120, bbox_inches="tight")
     scene, traj, depth, u, fields = keep15
     fig, axs = plt.subplots(1, 2, figsize=(10, 4.5))
-    v = bed.cell_velocity(np.asarray(traj.flow.vel[-1]))
+    v = bed.cell_velocity(np.asarray(traj.mechanics.vel[-1]))
     x, y = (np.asarray(c) for c in scene.grid.cell_centers())
     evf = np.asarray(traj.evf[-1])
     axs[0].pcolormesh(x, y, evf, shading="auto", cmap="Greys", vmin=0, vmax=1)

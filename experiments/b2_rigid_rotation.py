@@ -18,7 +18,7 @@ import numpy as np
 from common import PRECISION, start
 
 import jaxgran as jg
-from jaxgran.bed import cell_velocity
+from jaxgran.analysis.bed import cell_velocity
 
 CASES = {"phi89": dict(phi=89.0, mu=0.3), "mu1e-4": dict(phi=20.0, mu=1e-4),
          "phi20_mu0.3": dict(phi=20.0, mu=0.3)}
@@ -26,10 +26,10 @@ R, R_SHAFT, RPM = 0.05, 0.008, 30.0
 
 
 def analyse(scene, traj, params):
-    v = cell_velocity(np.asarray(traj.flow.vel[-1]))
+    v = cell_velocity(np.asarray(traj.mechanics.vel[-1]))
     x, y = (np.asarray(c) for c in scene.grid.cell_centers())
     r = np.hypot(x, y)
-    m = np.asarray(traj.flow.m[-1])
+    m = np.asarray(traj.mechanics.m[-1])
     # the bed away from the rotor's and wall's contact cells
     ok = (m > 0.5) & (r > R_SHAFT + 1.5 * scene.grid.dx) & (r < R - 1.5 * scene.grid.dx)
     vt = (-y * v[..., 0] + x * v[..., 1]) / np.maximum(r, 1e-12)
@@ -61,7 +61,7 @@ def main():
         params = jg.Params(rpm=RPM, **kw)
         traj = exp.simulate(name, scene, params, t_end, t_end / 6, h5=f"{name}.h5")
         result[name], curves[name] = analyse(scene, traj, params)
-        m = np.asarray(traj.flow.m).sum((1, 2))
+        m = np.asarray(traj.mechanics.m).sum((1, 2))
         result[name]["mass_error"] = float(np.max(np.abs(m / m[0] - 1)))
         r = result[name]
         print(f"{name:>12}: omega_b / omega_blade = {r['ratio']:.3f}, PDF L1 = {r['pdf_L1']:.3f}, "

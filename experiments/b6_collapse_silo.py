@@ -29,11 +29,11 @@ G, RHO = 9.81, 930.0
 
 def kinetic_energy(traj):
     """Kinetic energy [J per m depth] per save from the nodal velocities and lumped masses."""
-    from jaxgran.flow import nodal_mass
+    from jaxgran.mechanics.lagrangian import nodal_mass
 
     grid = traj.scene.grid
     out = []
-    for m, v in zip(np.asarray(traj.flow.m), np.asarray(traj.flow.vel)):
+    for m, v in zip(np.asarray(traj.mechanics.m), np.asarray(traj.mechanics.vel)):
         mass = np.asarray(nodal_mass(m, RHO, grid))
         out.append(0.5 * float(np.sum(mass[..., None] * v**2)))
     return np.array(out)
@@ -51,7 +51,7 @@ def wall_profile(force, grid, x_lo, x_hi, axis_normal=0):
 
 
 def mass_error(traj) -> float:
-    m = np.asarray(traj.flow.m).sum((1, 2))
+    m = np.asarray(traj.mechanics.m).sum((1, 2))
     return float(np.max(np.abs(m / m[0] - 1)))
 
 
@@ -62,7 +62,7 @@ def collapse(exp):
     params = jg.Params(phi=30.0, mu=0.5)
     t_end = 0.4 if exp.quick else 0.6
     traj = exp.simulate("collapse", scene, params, t_end, 0.02, h5="collapse.h5")
-    solid = scene.flow.solid(scene.grid)
+    solid = scene.motion.solid(scene.grid)
     h = np.asarray(bed.surface_height(traj.evf, scene.grid, solid))
     runout = bed.run_out(h[-1], scene.grid)
     x = scene.grid.axis_coords(0, "cell")
@@ -89,7 +89,7 @@ def floor_profile(traj, scene):
     """Floor normal and shear stress [Pa] along x at the last save (nodes on the floor row)."""
     grid = scene.grid
     yn = np.asarray(grid.nodes()[1])
-    F = np.asarray(traj.flow.force[-1])
+    F = np.asarray(traj.mechanics.force[-1])
     band = (yn >= -1.5 * grid.dx) & (yn <= 0.5 * grid.dx)
     fy = np.array([F[i, :, 1][band[i]].sum() for i in range(F.shape[0])])
     fx = np.array([F[i, :, 0][band[i]].sum() for i in range(F.shape[0])])
@@ -103,15 +103,15 @@ def silo(exp):
     params = jg.Params(phi=phi, mu=mu)
     t_end = 0.4 if exp.quick else 0.8
     traj = exp.simulate("silo", scene, params, t_end, 0.05, h5="silo.h5")
-    ys, sn, tau = wall_profile(traj.flow.force[-1], scene.grid, -1.5 * dx, 0.5 * dx)
+    ys, sn, tau = wall_profile(traj.mechanics.force[-1], scene.grid, -1.5 * dx, 0.5 * dx)
     z = np.clip(Hf - ys, 0.0, None)
     K = 1 - np.sin(np.radians(phi))
     janssen = K * RHO * G * W / (2 * mu * K) * (1 - np.exp(-2 * mu * K * z / W))
     hydro = K * RHO * G * z
     inside = (z > 0.2 * Hf) & (ys > 2 * dx)
     ke = kinetic_energy(traj)
-    weight = RHO * G * float(np.asarray(traj.flow.m[-1]).sum()) * dx**2
-    carried = -float(np.asarray(traj.flow.force[-1])[..., 1].sum())
+    weight = RHO * G * float(np.asarray(traj.mechanics.m[-1]).sum()) * dx**2
+    carried = -float(np.asarray(traj.mechanics.force[-1])[..., 1].sum())
     res = {"dx": dx, "K_jaky": K, "sn_over_janssen_mean": float(np.mean(sn[inside] / janssen[inside])),
            "sn_over_janssen_range": [float(np.min(sn[inside] / janssen[inside])),
                                      float(np.max(sn[inside] / janssen[inside]))],

@@ -24,8 +24,9 @@ import numpy as np
 from common import PRECISION, dem_csv, start
 
 import jaxgran as jg
-from jaxgran import metrics, plot
-from jaxgran.prescribed import segment_angle
+from jaxgran import metrics
+from jaxgran.io import plot
+from jaxgran.setup.prescribed import segment_angle
 
 CHIS = (0.0, 0.1, 0.5)
 BIN = 5e-3  # DEM sampling cell [m]

@@ -29,7 +29,7 @@ import optax
 from common import PRECISION, dem_csv, dem_mixing_index_5mm, log, start
 
 import jaxgran as jg
-from jaxgran import plot
+from jaxgran.io import plot
 
 PERIOD = 4.0  # one revolution at 15 rpm [s]
 BASE = jg.Params(fill=0.4, rpm=15.0, repose=29.0, layer_depth=9.5e-3, d_p=2e-3, chi=0.1)

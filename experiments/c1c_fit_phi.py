@@ -24,8 +24,8 @@ import optax
 from common import PRECISION, start
 
 import jaxgran as jg
-from jaxgran import targets
-from jaxgran.flow import stable_dt
+from jaxgran.fit import targets
+from jaxgran.mechanics.lagrangian import stable_dt
 
 DX, E, RPM = 5e-3, 1e5, 30.0
 
@@ -34,7 +34,7 @@ def main():
     exp = start(__file__, __doc__)
     steps = 1000 if exp.quick else 2000
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
-    scene = jg.scenes.drum(dx=DX, effects=("flow", "convection"), dt=dt, precision=PRECISION)
+    scene = jg.scenes.drum(dx=DX, effects=("mechanics", "convection"), dt=dt, precision=PRECISION)
     t_end = steps * dt
     save_every = t_end / 5
     true = jg.Params(phi=25.0, rpm=RPM, E=E)
@@ -70,7 +70,7 @@ def fit_to_dem(exp):
     """phi such that the steady angle at 15 rpm is the DEM's 29.0 deg (shared/dem/drum40): the
     angle at the saves of the last half of 1.25 revolutions (dx = 5 mm, E = 1e5 Pa, mu = 0.3)."""
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
-    scene = jg.scenes.drum(dx=DX, effects=("flow", "convection"), dt=dt, precision=PRECISION)
+    scene = jg.scenes.drum(dx=DX, effects=("mechanics", "convection"), dt=dt, precision=PRECISION)
     t_end, save_every = 5.0, 0.25
     t = np.arange(3.0, 5.0 + 1e-9, 0.25)
     target = jg.Target("surface_angle", tuple(t.tolist()), (29.0,) * len(t))

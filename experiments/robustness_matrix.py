@@ -45,10 +45,10 @@ import numpy as np
 from common import log, plain, start
 
 import jaxgran as jg
-from jaxgran.driver import setup
-from jaxgran.flow import stable_dt
-from jaxgran.step import stable_substeps
-from jaxgran.targets import surface_angle
+from jaxgran.fit.targets import surface_angle
+from jaxgran.mechanics.lagrangian import stable_dt
+from jaxgran.run.driver import setup
+from jaxgran.run.step import stable_substeps
 
 DIAMETER = 0.07  # [m]
 RADIUS = 0.5 * DIAMETER
@@ -58,7 +58,7 @@ COARSEST = DIAMETER / 12  # the drum scenes' coarsest allowed dx [m]
 FLOW_DX, FLOW_FINE = 5e-3, 2e-3  # [m]
 TRANSPORT_DX, TRANSPORT_FINE = 2e-3, 1e-3  # [m]
 TRANSPORT_DT, CH_DT = 0.01, 0.005  # [s] at 15 rpm (Cahn-Hilliard: its sub-step cap at zeta = 8)
-FLOW_EFFECTS = ("flow", "convection", "diffusion")
+FLOW_EFFECTS = ("mechanics", "convection", "diffusion")
 MIX_EFFECTS = ("diffusion", "percolation", "convection")
 CH_EFFECTS = ("diffusion", "cahn_hilliard", "convection")
 SAVES = 10  # saves per run (one compiled chunk)
@@ -86,7 +86,7 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "robustness.md"
 
 @dataclass(frozen=True)
 class Case:
-    """One hard case: ``kind`` "flow" or "transport" (its base), the Params changes from that
+    """One hard case: ``kind`` "mechanics" or "transport" (its base), the Params changes from that
     base, the mesh, the precision, the effects (None: the base's) and, for the refusal cases,
     ``expect = "refused"``. ``default`` cases run in the default test suite."""
 
@@ -102,7 +102,7 @@ class Case:
 
     @property
     def base(self) -> jg.Params:
-        return FLOW_BASE if self.kind == "flow" else TRANSPORT_BASE
+        return FLOW_BASE if self.kind == "mechanics" else TRANSPORT_BASE
 
     @property
     def varied(self) -> str:
@@ -117,7 +117,7 @@ class Case:
 
 
 def _flow(name, *changes, **kw):
-    return Case(name, "flow", tuple(changes), **kw)
+    return Case(name, "mechanics", tuple(changes), **kw)
 
 
 def _transport(name, *changes, **kw):
@@ -125,26 +125,26 @@ def _transport(name, *changes, **kw):
 
 
 CASES = (
-    _flow("flow/base"),
-    _flow("flow/phi=1", ("phi", 1.0)),
-    _flow("flow/phi=45", ("phi", 45.0)),
-    _flow("flow/phi=89", ("phi", 89.0)),
-    _flow("flow/mu=0", ("mu", 0.0)),
-    _flow("flow/mu=1e-4", ("mu", 1e-4)),
-    _flow("flow/mu=1", ("mu", 1.0)),
-    _flow("flow/Fr=3", ("rpm", FR3), note="centrifuging regime (omega^2 R / g = 3)"),
-    _flow("flow/fill=5%", ("fill", 0.05)),
-    _flow("flow/fill=95%", ("fill", 0.95)),
-    _flow("flow/chi=0", ("chi", 0.0)),
-    _flow("flow/chi=1", ("chi", 1.0)),
-    _flow("flow/dx=coarsest", dx=COARSEST),
-    _flow("flow/dx=finest", dx=FLOW_FINE),
-    _flow("flow/float32", precision="float32"),
-    _flow("flow/Fr=3+phi=45", ("rpm", FR3), ("phi", 45.0)),
-    _flow("flow/fill=95%+mu=1", ("fill", 0.95), ("mu", 1.0)),
-    _flow("flow/Fr=3+fill=95%+mu=1", ("rpm", FR3), ("fill", 0.95), ("mu", 1.0)),
-    _flow("flow/phi=89+float32", ("phi", 89.0), precision="float32"),
-    _flow("flow/fill=5%+dx=coarsest", ("fill", 0.05), dx=COARSEST),
+    _flow("mechanics/base"),
+    _flow("mechanics/phi=1", ("phi", 1.0)),
+    _flow("mechanics/phi=45", ("phi", 45.0)),
+    _flow("mechanics/phi=89", ("phi", 89.0)),
+    _flow("mechanics/mu=0", ("mu", 0.0)),
+    _flow("mechanics/mu=1e-4", ("mu", 1e-4)),
+    _flow("mechanics/mu=1", ("mu", 1.0)),
+    _flow("mechanics/Fr=3", ("rpm", FR3), note="centrifuging regime (omega^2 R / g = 3)"),
+    _flow("mechanics/fill=5%", ("fill", 0.05)),
+    _flow("mechanics/fill=95%", ("fill", 0.95)),
+    _flow("mechanics/chi=0", ("chi", 0.0)),
+    _flow("mechanics/chi=1", ("chi", 1.0)),
+    _flow("mechanics/dx=coarsest", dx=COARSEST),
+    _flow("mechanics/dx=finest", dx=FLOW_FINE),
+    _flow("mechanics/float32", precision="float32"),
+    _flow("mechanics/Fr=3+phi=45", ("rpm", FR3), ("phi", 45.0)),
+    _flow("mechanics/fill=95%+mu=1", ("fill", 0.95), ("mu", 1.0)),
+    _flow("mechanics/Fr=3+fill=95%+mu=1", ("rpm", FR3), ("fill", 0.95), ("mu", 1.0)),
+    _flow("mechanics/phi=89+float32", ("phi", 89.0), precision="float32"),
+    _flow("mechanics/fill=5%+dx=coarsest", ("fill", 0.05), dx=COARSEST),
     _transport("transport/base"),
     _transport("transport/chi=0", ("chi", 0.0)),
     _transport("transport/chi=1", ("chi", 1.0)),
@@ -172,7 +172,7 @@ CASES = (
 
 def scene_of(case: Case, params: jg.Params):
     """The case's scene (ParameterError for a refused mesh)."""
-    if case.kind == "flow":
+    if case.kind == "mechanics":
         dx = case.dx or FLOW_DX
         dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
         return jg.scenes.drum(diameter=DIAMETER, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
@@ -213,9 +213,9 @@ def _transport_gradient(scene, params, t_end, save_every, names):
 
 def gradient(case: Case, scene, params) -> dict:
     """Gradients of the case's observable over a short run, field -> float."""
-    steps = FLOW_GRAD_STEPS if case.kind == "flow" else TRANSPORT_GRAD_STEPS
+    steps = FLOW_GRAD_STEPS if case.kind == "mechanics" else TRANSPORT_GRAD_STEPS
     t_end = steps * scene.dt
-    fn, names = ((_flow_gradient, FLOW_GRAD_FIELDS) if case.kind == "flow"
+    fn, names = ((_flow_gradient, FLOW_GRAD_FIELDS) if case.kind == "mechanics"
                  else (_transport_gradient, TRANSPORT_GRAD_FIELDS))
     g = fn(scene, params, t_end, t_end / 2, names)
     return {k: float(v) for k, v in g.items()}
@@ -269,7 +269,7 @@ def _first_violation(name, bad, t, value=None, evf=None):
 def measure(rec: Record, traj, flow: bool, precision: str) -> None:
     """Fill ``rec`` from a trajectory and list the criteria it breaks."""
     t, evf, c = np.asarray(traj.t), np.asarray(traj.evf, float), np.asarray(traj.conc, float)
-    amount = np.asarray(traj.flow.m, float) if flow else evf  # the conserved material amount
+    amount = np.asarray(traj.mechanics.m, float) if flow else evf  # the conserved material amount
     mass = amount.reshape(len(amount), -1).sum(1)
     species = (amount.reshape(len(c), 1, -1) * c.reshape(len(c), c.shape[1], -1)).sum(-1)
     mass_err = np.abs(mass / mass[0] - 1)
@@ -277,7 +277,7 @@ def measure(rec: Record, traj, flow: bool, precision: str) -> None:
     rec.mass_error, rec.species_error = float(mass_err.max()), float(species_err.max())
     fields = {"evf": evf, "conc": c}
     if flow:
-        fields.update(vel=np.asarray(traj.flow.vel), stress=np.asarray(traj.flow.stress), m=amount)
+        fields.update(vel=np.asarray(traj.mechanics.vel), stress=np.asarray(traj.mechanics.stress), m=amount)
     rec.nan = not all(np.isfinite(f).all() for f in fields.values())
     rec.c_min, rec.c_max = float(np.nanmin(c)), float(np.nanmax(c))
     rec.evf_min, rec.evf_max = float(np.nanmin(evf)), float(np.nanmax(evf))
@@ -330,7 +330,7 @@ def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True) -> R
         rec.violations.append(traceback.format_exc(limit=3))
         rec.wall_s = time.perf_counter() - t0
         return rec
-    measure(rec, traj, case.kind == "flow", case.precision)
+    measure(rec, traj, case.kind == "mechanics", case.precision)
     rec.wall_s = time.perf_counter() - t0
     if with_gradient:
         t1 = time.perf_counter()
@@ -376,14 +376,14 @@ def table(records: list[Record]) -> str:
 # Diagnoses of the failure modes met so far, each printed where a failing case shows its symptom
 # (made by hand with jax_debug_nans and per-step VJPs; see the experiment's report).
 DIAGNOSES = (
-    ("contact-sqrt", lambda r: r.kind == "flow" and _bad_grads(r) == ["rpm"],
+    ("contact-sqrt", lambda r: r.kind == "mechanics" and _bad_grads(r) == ["rpm"],
      "d/d(rpm) is NaN: `contact.apply_contact` takes `vt = sqrt(sum(rel_t**2))` without a safe "
      "square root; at a node whose velocity relative to the wall is exactly zero (the node on the "
      "drum axis when it is empty: wall velocity omega r = 0, velocity 0) reverse mode gives "
      "0 * inf = NaN in the cotangent of the wall velocity, hence of rpm. The material velocity "
      "there is masked by the Lagrangian step's `where`, so d/d(phi, mu, fill) stay finite, and "
      "where the axis node holds material (fill 95 %) d/d(rpm) is finite too."),
-    ("remap-mass", lambda r: r.kind == "flow" and {"phi", "mu"} <= set(_bad_grads(r)),
+    ("remap-mass", lambda r: r.kind == "mechanics" and {"phi", "mu"} <= set(_bad_grads(r)),
      "Every gradient is NaN: `eulerian.remap_step` divides `mom_ / jnp.where(mass_ > 0, mass_, 1.0)` "
      "between its directional sweeps; near the free surface the intermediate nodal mass is positive "
      "but exponentially small (down to 1e-155 at step 64 of the 2 mm float64 drum; in float32 "

@@ -1,33 +1,43 @@
-"""jaxgran: differentiable continuum solver for dense granular flow and mixing, on JAX."""
+"""jaxgran: differentiable continuum solver for dense granular flow and mixing, on JAX.
 
-__version__ = "0.1.0"
+The package is layered; each layer imports only those below it (``tests/test_layers.py``):
+``core`` < ``geometry``, ``analysis`` < ``transport`` < ``mechanics`` < ``setup`` < ``io`` <
+``run`` < ``fit`` < ``cli``. This module re-exports the public API one name at a time.
+"""
 
-from . import bed, io, metrics, scenefile, scenes
-from .calibrate import FitResult, Target, calibrate
-from .driver import Trajectory, simulate, simulate_pure
-from .errors import InstabilityError, JaxgranError, ParameterError
-from .grid import Grid
-from .params import Params
-from .scenefile import load_scene_file
-from .scheme import Scheme
-from .state import Kinematics, State
-from .sweep import sweep
+from . import io  # noqa: I001 (after the layers it reads)
+from .analysis import bed, metrics
+from .core.errors import InstabilityError, JaxgranError, ParameterError, UnknownKeyError
+from .core.grid import Grid
+from .core.motion import Motion
+from .core.params import Params
+from .core.scheme import Scheme
+from .core.state import Kinematics, State
+from .core.trajectory import Trajectory
+from .core.version import __version__
+from .fit.calibrate import FitResult, Target, calibrate
+from .fit.sweep import sweep
+from .run.driver import simulate, simulate_pure
+from .setup import scenefile, scenes
+from .setup.scenefile import load_scene_file
 
 __all__ = [
     "FitResult",
-    "bed",
-    "Target",
-    "calibrate",
-    "sweep",
     "Grid",
     "InstabilityError",
     "JaxgranError",
     "Kinematics",
+    "Motion",
     "ParameterError",
     "Params",
     "Scheme",
     "State",
+    "Target",
     "Trajectory",
+    "UnknownKeyError",
+    "__version__",
+    "bed",
+    "calibrate",
     "io",
     "load_scene_file",
     "metrics",
@@ -35,4 +45,5 @@ __all__ = [
     "scenes",
     "simulate",
     "simulate_pure",
+    "sweep",
 ]

@@ -48,7 +48,7 @@ def _run(args) -> dict:
     import numpy as np
 
     import jaxgran as jg
-    from jaxgran.scenefile import load_scene_file, resolve
+    from jaxgran.setup.scenefile import load_scene_file, resolve
 
     path = resolve(args.file)
     scene, params, run = load_scene_file(path, args.set)
@@ -100,7 +100,7 @@ def _check_resume_plan(out: str, run) -> None:
     """The driver resumes by counting saves, so a resumed run must keep the file's save
     interval (the file does not record it; its save times do)."""
     from jaxgran import io
-    from jaxgran.errors import ParameterError
+    from jaxgran.core.errors import ParameterError
 
     t = io.saved_times(out)
     if len(t) >= 2 and not math.isclose(float(t[1] - t[0]), run.save_every, rel_tol=1e-4):
@@ -113,7 +113,8 @@ def _check_resume_plan(out: str, run) -> None:
 
 def _export(args) -> dict:
     """``jaxgran export``: a run file to XDMF or VTU for ParaView."""
-    from jaxgran import export, io
+    from jaxgran import io
+    from jaxgran.io import export
 
     run = io.load(args.run, as_trajectory=True)
     out = export.export(run, args.format, args.out)
@@ -128,7 +129,8 @@ def _export(args) -> dict:
 
 def _plot(args) -> dict:
     """``jaxgran plot``: concentration snapshots and M(t), I(t) of a run file as PNGs."""
-    from jaxgran import io, plot
+    from jaxgran import io
+    from jaxgran.io import plot
 
     run = io.load(args.run, as_trajectory=True)
     stem = Path(args.run).stem
@@ -148,7 +150,7 @@ def _bench(args) -> dict:
     """``jaxgran bench``: the transport benchmark of a checkout, or the built-in timing."""
     script = None if args.builtin else _benchmark_script()
     if script is None:
-        from jaxgran.bench import timing
+        from jaxgran.run.bench import timing
 
         _log(
             args,
@@ -188,7 +190,7 @@ def _demo(args) -> dict:
     import numpy as np
 
     import jaxgran as jg
-    from jaxgran import plot
+    from jaxgran.io import plot
 
     os.makedirs(args.out, exist_ok=True)
     revolutions = 1.0 if args.quick else 3.0
@@ -222,7 +224,7 @@ def _info(args) -> dict:
     import numpy as np
 
     import jaxgran
-    from jaxgran.scenefile import shipped
+    from jaxgran.setup.scenefile import shipped
 
     return {
         "jaxgran": jaxgran.__version__,
@@ -240,7 +242,7 @@ def _info(args) -> dict:
 
 def _values(text: str):
     """``name=v1,v2,...`` -> (name, [floats]) for --grid."""
-    from jaxgran.errors import ParameterError
+    from jaxgran.core.errors import ParameterError
 
     name, sep, vals = text.partition("=")
     try:
@@ -260,8 +262,8 @@ def _calibrate(args) -> dict:
     import numpy as np
 
     import jaxgran as jg
-    from jaxgran.errors import ParameterError
-    from jaxgran.scenefile import load_scene_file, resolve
+    from jaxgran.core.errors import ParameterError
+    from jaxgran.setup.scenefile import load_scene_file, resolve
 
     path = resolve(args.file)
     scene, params, run = load_scene_file(path, args.set)
@@ -296,7 +298,7 @@ def _sweep(args) -> dict:
     import numpy as np
 
     import jaxgran as jg
-    from jaxgran.scenefile import load_scene_file, resolve
+    from jaxgran.setup.scenefile import load_scene_file, resolve
 
     path = resolve(args.file)
     scene, params, run = load_scene_file(path, args.set)
@@ -401,7 +403,7 @@ def _fail(args, error: BaseException, code: int) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
 
-    from jaxgran.errors import InstabilityError, JaxgranError
+    from jaxgran.core.errors import InstabilityError, JaxgranError
 
     try:
         result = COMMANDS[args.command](args)

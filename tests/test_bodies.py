@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from matplotlib.path import Path
 
-from jaxgran.bodies import Blade, Cylinder, Ellipse, Polygon
-from jaxgran.errors import ParameterError
+from jaxgran.core.errors import ParameterError
+from jaxgran.geometry.shapes import Blade, Cylinder, Ellipse, Polygon
 
 
 @functools.cache
@@ -400,7 +400,7 @@ def test_invalid_geometry_refused():
 def test_rigid_motion_3d_turns_about_its_axis_right_handed():
     """omega about +z turns +x towards +y, about +x turns +y towards +z, about +y turns +z
     towards +x; torque about the same axis agrees."""
-    from jaxgran.bodies import RigidMotion
+    from jaxgran.geometry.rigid import RigidMotion
 
     for axis, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
         x = [jnp.zeros(1) for _ in range(3)]

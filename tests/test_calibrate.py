@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import fit_history
-from jaxgran.bounds import DEFAULT_BOUNDS, Bound, bound_for
-from jaxgran.calibrate import Objective, resolve_mode, time_plan, value_and_grad
+from jaxgran.fit import history
+from jaxgran.fit.bounds import DEFAULT_BOUNDS, Bound, bound_for
+from jaxgran.fit.calibrate import Objective, resolve_mode, time_plan, value_and_grad
 
 FITTABLE = ("chi", "l_seg", "b_seg", "zeta", "rpm", "fill", "repose", "layer_depth")
 T_END, SAVE = 1.0, 0.1
@@ -125,7 +125,7 @@ def test_resumed_calibration_ends_where_an_uninterrupted_one_does(tmp_path, mixi
     full = jg.calibrate(MIXING, start, mixing_target, steps=8)
     path = str(tmp_path / f"fit{suffix}")
     part = jg.calibrate(MIXING, start, mixing_target, steps=3, history=path)
-    assert part.iterations == 3 and len(fit_history.load(path)["loss"]) == 3
+    assert part.iterations == 3 and len(history.load(path)["loss"]) == 3
     resumed = jg.calibrate(MIXING, start, mixing_target, steps=8, history=path)
     assert resumed.iterations == 8
     np.testing.assert_array_equal(resumed.loss, full.loss)

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import io, step
+from jaxgran import io
 from jaxgran.cli import EXIT_INPUT, EXIT_OK, EXIT_UNSTABLE, main
+from jaxgran.run import step
 
 # shortened runs of the shipped files: (t_end, save_every) [s]
 QUICK = {"pulse": (1.0, 0.5), "zalesak": (0.02, 0.01), "sheared_layer": (5.0, 2.5),
@@ -220,7 +221,7 @@ def test_calibrate_and_sweep_commands(tmp_path, capsys):
     import numpy as np
 
     import jaxgran as jg
-    from jaxgran.scenefile import load_scene_file, resolve
+    from jaxgran.setup.scenefile import load_scene_file, resolve
 
     sets = ["--set", "scene.dx=3.5e-3", "--set", "run.t_end=1.0", "--set", "run.save_every=0.25"]
     scene, params, run = load_scene_file(resolve("prescribed_drum"),

@@ -3,9 +3,10 @@
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgran.bodies import Circle, Complement, RigidMotion, RoundedBox
-from jaxgran.contact import apply_contact, torque
-from jaxgran.grid import Grid
+from jaxgran.core.grid import Grid
+from jaxgran.geometry.rigid import RigidMotion
+from jaxgran.geometry.shapes import Circle, Complement, RoundedBox
+from jaxgran.mechanics.contact import apply_contact, torque
 
 
 def _wall(grid):

@@ -1,4 +1,4 @@
-"""The coupled flow solver (GranularFlow + remap + transport) through the driver: conservation,
+"""The coupled flow solver (GranularMechanics + remap + transport) through the driver: conservation,
 bounds, resume, input checks and the gradient of the surface angle with respect to phi."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ import pytest
 
 import jaxgran as jg
 from jaxgran import bed
-from jaxgran.flow import stable_dt
-from jaxgran.granular import GranularFlow
-from jaxgran.scenes import Scene
+from jaxgran.mechanics.granular import GranularMechanics
+from jaxgran.mechanics.lagrangian import MECHANICS_FIELDS, stable_dt
+from jaxgran.setup.scenes import Scene
 
 DX = 5e-3
 
 
-def _drum(E=1e6, effects=("flow", "convection", "diffusion")):
+def _drum(E=1e6, effects=("mechanics", "convection", "diffusion")):
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
     return jg.scenes.drum(dx=DX, effects=effects, dt=dt, precision="float64")
 
@@ -31,7 +31,7 @@ def test_mass_conserved_and_evf_bounded_over_1e4_steps():
     t_end = 1e4 * scene.dt
     traj = jg.simulate(scene, params, t_end, t_end / 4, progress=False)
     assert int(traj.final.step) >= 10_000
-    m = np.asarray(traj.flow.m)
+    m = np.asarray(traj.mechanics.m)
     mass = m.sum(axis=(1, 2))
     assert np.max(np.abs(mass / mass[0] - 1)) < 1e-6
     evf, c = np.asarray(traj.evf), np.asarray(traj.conc)
@@ -39,7 +39,7 @@ def test_mass_conserved_and_evf_bounded_over_1e4_steps():
     assert c.min() >= -1e-12 and c.max() <= 1 + 1e-12
     species = (m[:, None] * c).sum(axis=(2, 3))
     assert np.max(np.abs(species / species[0] - 1)) < 1e-6
-    assert np.abs(np.asarray(traj.flow.vel[-1])).max() > 0.01  # the wall has set the bed moving
+    assert np.abs(np.asarray(traj.mechanics.vel[-1])).max() > 0.01  # the wall has set the bed moving
 
 
 def test_column_collapse_resumed_equals_uninterrupted(tmp_path):
@@ -50,8 +50,8 @@ def test_column_collapse_resumed_equals_uninterrupted(tmp_path):
     jg.simulate(scene, params, 0.01, 0.005, progress=False, out=out)
     resumed = jg.simulate(scene, params, 0.02, 0.005, progress=False, out=out, resume=True)
     np.testing.assert_array_equal(np.asarray(resumed.evf), np.asarray(full.evf))
-    np.testing.assert_array_equal(np.asarray(resumed.flow.vel), np.asarray(full.flow.vel))
-    np.testing.assert_array_equal(np.asarray(resumed.flow.stress), np.asarray(full.flow.stress))
+    np.testing.assert_array_equal(np.asarray(resumed.mechanics.vel), np.asarray(full.mechanics.vel))
+    np.testing.assert_array_equal(np.asarray(resumed.mechanics.stress), np.asarray(full.mechanics.stress))
     saved = jg.io.load(out)
     assert len(saved["t"]) == 5
 
@@ -59,7 +59,7 @@ def test_column_collapse_resumed_equals_uninterrupted(tmp_path):
 def test_column_collapses_and_spreads():
     scene = jg.scenes.column_collapse(width=0.02, height=0.04, length=0.1, dx=4e-3, precision="float64")
     traj = jg.simulate(scene, jg.Params(phi=25.0), 0.1, 0.05, progress=False)
-    h = np.asarray(bed.surface_height(traj.evf, scene.grid, scene.flow.solid(scene.grid)))
+    h = np.asarray(bed.surface_height(traj.evf, scene.grid, scene.motion.solid(scene.grid)))
     assert h[-1, 0] < 0.9 * h[0, 0]  # the column has dropped
     assert bed.run_out(h[-1], scene.grid) > bed.run_out(h[0], scene.grid) + 0.005  # and spread
 
@@ -68,14 +68,14 @@ def test_flow_inputs_refused_before_compile():
     scene = _drum()
     with pytest.raises(jg.ParameterError, match="effects"):
         dataclasses.replace(scene, effects=("convection", "diffusion"))
-    with pytest.raises(jg.ParameterError, match="'flow' first"):
-        dataclasses.replace(scene, effects=("convection", "flow"))
+    with pytest.raises(jg.ParameterError, match="'mechanics' first"):
+        dataclasses.replace(scene, effects=("convection", "mechanics"))
     with pytest.raises(jg.ParameterError, match="gravity"):
-        dataclasses.replace(scene, flow=GranularFlow(gravity=(0.0, 0.0, -9.81)))
+        dataclasses.replace(scene, motion=GranularMechanics(gravity=(0.0, 0.0, -9.81)))
     with pytest.raises(jg.ParameterError, match="effects"):
-        jg.scenes.prescribed_drum(effects=("flow", "convection"))
+        jg.scenes.prescribed_drum(effects=("mechanics", "convection"))
     with pytest.raises(jg.ParameterError, match="material"):
-        GranularFlow(material="clay")
+        GranularMechanics(material="clay")
     with pytest.raises(jg.ParameterError, match=r"dt <= .* flow step"):  # E = 1e7 needs a shorter step
         jg.simulate(scene, jg.Params(E=1e7), 10 * scene.dt, 10 * scene.dt, progress=False)
 
@@ -84,8 +84,8 @@ def test_grad_of_surface_angle_wrt_phi_matches_fd_through_2000_steps():
     """d(final surface angle)/d(phi) through 2000 flow steps of a drum at 30 rpm (the bed turns
     past its angle of repose and fails), jax.grad vs a central difference: within 5 %
     (measured 0.1 %)."""
-    scene = _drum(E=1e5, effects=("flow", "convection"))
-    solid = scene.flow.solid(scene.grid)
+    scene = _drum(E=1e5, effects=("mechanics", "convection"))
+    solid = scene.motion.solid(scene.grid)
     t_end = 2000 * scene.dt
 
     def angle(phi):
@@ -103,21 +103,21 @@ def test_grad_of_surface_angle_wrt_phi_matches_fd_through_2000_steps():
 def test_3d_block_collapses_with_mass_conserved():
     """A 3D block (8 x 8 x 10 cells box, one axis periodic) slumps under gravity: mass to
     round-off, evf <= 1, finite fields, material moving down."""
-    from jaxgran.bodies import Box
-    from jaxgran.initial import Region
+    from jaxgran.geometry.shapes import Box
+    from jaxgran.setup.initial import Region
 
     dx = 5e-3
     grid = jg.Grid((8, 4, 10), dx, periodic=(False, True, False))
-    flow = GranularFlow(gravity=(0.0, 0.0, -9.81), walls="stick")
+    flow = GranularMechanics(gravity=(0.0, 0.0, -9.81), walls="stick")
     region = Region(Box((-1.0, -1.0, -1.0), (0.02, 1.0, 0.03)), split_axis=2, split_at=0.015)
-    scene = Scene("block3d", grid, flow, region, ("flow", "convection"),
+    scene = Scene("block3d", grid, flow, region, ("mechanics", "convection"),
                   0.9 * float(stable_dt(1e6, 0.3, 930.0, dx, 0.5)), up_axis=2, precision="float64")
     traj = jg.simulate(scene, jg.Params(phi=20.0), 300 * scene.dt, 100 * scene.dt, progress=False)
-    m = np.asarray(traj.flow.m).sum(axis=(1, 2, 3))
+    m = np.asarray(traj.mechanics.m).sum(axis=(1, 2, 3))
     assert np.max(np.abs(m / m[0] - 1)) < 1e-12
     assert np.asarray(traj.evf).max() <= 1 + 1e-6
-    v = np.asarray(traj.flow.vel)
-    assert np.isfinite(v).all() and np.asarray(traj.flow.stress).shape[-1] == 6
+    v = np.asarray(traj.mechanics.vel)
+    assert np.isfinite(v).all() and np.asarray(traj.mechanics.stress).shape[-1] == 6
     assert v[-1, ..., 2].min() < -0.01  # slumping
 
 
@@ -126,23 +126,23 @@ def test_flow_series_read_back_from_hdf5(tmp_path):
     out = str(tmp_path / "c.h5")
     traj = jg.simulate(scene, jg.Params(), 0.01, 0.005, progress=False, out=out)
     run = jg.io.load(out, as_trajectory=True)
-    for name in jg.io.FLOW_FIELDS:
-        np.testing.assert_array_equal(run.flow[name], np.asarray(getattr(traj.flow, name)))
-    assert run.flow["torque"].shape == (3, 1)
+    for name in MECHANICS_FIELDS:
+        np.testing.assert_array_equal(run.mechanics[name], np.asarray(getattr(traj.mechanics, name)))
+    assert run.mechanics["torque"].shape == (3, 1)
 
 
 def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
     """A flow whose nodal speed runs away past half the wave speed stops the run with the step,
     time, field "vel" and the node; the good saves stay in the file."""
-    from jaxgran import granular
+    from jaxgran.mechanics import granular
 
-    good = granular.GranularFlow.lagrangian
+    good = granular.GranularMechanics.lagrangian
 
     def runaway(self, flow, evf, params, grid, t, dt):
         new, kin = good(self, flow, evf, params, grid, t, dt)
         return dataclasses.replace(new, vel=jax.numpy.where(t > 0.006, 30.0, new.vel)), kin
 
-    monkeypatch.setattr(granular.GranularFlow, "lagrangian", runaway)
+    monkeypatch.setattr(granular.GranularMechanics, "lagrangian", runaway)
     scene = jg.scenes.column_collapse(width=0.02, height=0.02, length=0.05, dx=5e-3, dt=1.9e-5,
                                       precision="float64")
     out = str(tmp_path / "bad.h5")
@@ -156,9 +156,9 @@ def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
 def test_grad_wrt_rpm_finite_with_a_still_node_on_the_axis():
     """The drum axis node is empty and still (wall speed omega r = 0 there): the contact's
     tangential speed is 0 and its square root must not poison d/d(rpm) (it gave NaN)."""
-    from jaxgran import targets
+    from jaxgran.fit import targets
 
-    scene = _drum(E=1e5, effects=("flow", "convection"))
+    scene = _drum(E=1e5, effects=("mechanics", "convection"))
     dt = scene.dt
 
     def angle(rpm):

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgran as jg
-from jaxgran import driver as sim
+from jaxgran.run import driver as sim
 
 
 def _drum(effects=("percolation", "diffusion", "convection"), dx=3.5e-3):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran.initial import gaussian_pulse
+from jaxgran.setup.initial import gaussian_pulse
 
 T0 = 10.0
 

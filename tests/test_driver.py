@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import io, step
+from jaxgran import io
+from jaxgran.run import step
 
 
 def _scene(dt=0.01):
@@ -29,7 +30,7 @@ def test_host_loop_equals_pure_run():
 
 
 def test_plan_fits_whole_steps():
-    from jaxgran.driver import plan
+    from jaxgran.run.driver import plan
 
     n, steps, dt = plan(_scene(dt=0.03), 1.0, 0.1)
     assert (n, steps) == (10, 4) and abs(dt - 0.025) < 1e-15

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran.driver import setup
-from jaxgran.prescribed import segment_angle
+from jaxgran.run.driver import setup
+from jaxgran.setup.prescribed import segment_angle
 
 R = 0.035
 
@@ -21,7 +21,7 @@ def test_segment_angle(fill):
 def test_surface_height_matches_dem_chord():
     """At 40 % fill the chord lies 5.52 mm below the axis (shared/dem/drum40: yc_m)."""
     scene = jg.scenes.prescribed_drum(precision="float64")
-    _, _, h_s, _, _ = scene.flow.frame(jg.Params(fill=0.4), 0.0, 0.0)
+    _, _, h_s, _, _ = scene.motion.frame(jg.Params(fill=0.4), 0.0, 0.0)
     np.testing.assert_allclose(float(h_s), -0.005520766783007452, rtol=1e-9)
 
 
@@ -56,15 +56,15 @@ def test_bed_turns_as_solid_body(drum):
     scene, params, kin, state = drum
     omega = float(params.omega)
     fx, fy = scene.grid.face_centers(0)
-    xs, ys, *_ = scene.flow.frame(params, fx, fy)
+    xs, ys, *_ = scene.motion.frame(params, fx, fy)
     deep = (ys < -0.015) & (fx**2 + fy**2 < (R - 3e-3) ** 2)
     np.testing.assert_allclose(kin.face_vel[0][deep], -omega * fy[deep], atol=1e-12)
     gx, gy = scene.grid.face_centers(1)
-    xs, ys, *_ = scene.flow.frame(params, gx, gy)
+    xs, ys, *_ = scene.motion.frame(params, gx, gy)
     deep = (ys < -0.015) & (gx**2 + gy**2 < (R - 3e-3) ** 2)
     np.testing.assert_allclose(kin.face_vel[1][deep], omega * gx[deep], atol=1e-12)
     cx, cy = scene.grid.cell_centers()
-    _, ys_cell, *_ = scene.flow.frame(params, cx, cy)
+    _, ys_cell, *_ = scene.motion.frame(params, cx, cy)
     assert float(jnp.max(jnp.where(ys_cell < -0.015, kin.gamma_dot, 0.0))) == 0.0  # no bed shear
     assert float(jnp.max(jnp.where(ys_cell > 0.0, kin.gamma_dot, 0.0))) == 0.0  # nor in the air
 
@@ -74,13 +74,13 @@ def test_layer_flux_balances_bed(drum):
     equals the flux the rotating bed carries up beneath it, omega (R^2 - (h_s - delta0)^2) / 2;
     the total flux through the section is zero."""
     scene, params, kin, state = drum
-    _, _, h_s, _, beta = scene.flow.frame(params, 0.0, 0.0)
+    _, _, h_s, _, beta = scene.motion.frame(params, 0.0, 0.0)
     d0, omega = float(params.layer_depth), float(params.omega)
     s = np.linspace(-R, R, 4001)  # section through the axis, normal to the surface
     ds = s[1] - s[0]
     nx, ny = -np.sin(float(beta)), np.cos(float(beta))
     x, y = s * nx, s * ny
-    psi = np.asarray(scene.flow.stream_function(params, jnp.asarray(x), jnp.asarray(y)))
+    psi = np.asarray(scene.motion.stream_function(params, jnp.asarray(x), jnp.asarray(y)))
     # flux between two points of the section = difference of the stream function
     layer_bottom = int(np.argmin(np.abs(s - (float(h_s) - d0))))
     surface = int(np.argmin(np.abs(s - float(h_s))))
@@ -88,7 +88,7 @@ def test_layer_flux_balances_bed(drum):
     q_bed = 0.5 * omega * (R**2 - (float(h_s) - d0) ** 2)
     np.testing.assert_allclose(abs(q_layer), q_bed, rtol=2 * ds / d0)
     np.testing.assert_allclose(psi[0], psi[-1], atol=1e-15)
-    gd = np.asarray(scene.flow.shear_rate(params, jnp.asarray(x), jnp.asarray(y)))
+    gd = np.asarray(scene.motion.shear_rate(params, jnp.asarray(x), jnp.asarray(y)))
     np.testing.assert_allclose(gd[(s < float(h_s) - 1e-4) & (s > float(h_s) - d0 + 1e-4)],
                                2 * q_bed / d0**2, rtol=1e-12)
 

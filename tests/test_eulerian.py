@@ -5,11 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgran import remap
-from jaxgran.eulerian import face_velocities, remap_step
-from jaxgran.flow import nodal_mass
-from jaxgran.grid import Grid
-from jaxgran.state import Kinematics
+from jaxgran.core.grid import Grid
+from jaxgran.core.state import Kinematics
+from jaxgran.mechanics.eulerian import face_velocities, remap_step
+from jaxgran.mechanics.lagrangian import nodal_mass
+from jaxgran.transport import advection
 
 RHO = 1500.0
 
@@ -65,7 +65,7 @@ def test_uniform_translation_keeps_velocity_and_matches_cell_remap():
     new_vel, new_evf, new_fields = remap_step(vel, evf, fields, grid, dt, RHO, 0)
     np.testing.assert_allclose(new_vel[new_vel[..., 0] != 0], vel[new_vel[..., 0] != 0], rtol=1e-12)
     kin = Kinematics(tuple(face_velocities(vel, grid)), jnp.zeros(grid.shape), jnp.zeros(grid.shape, bool))
-    e, c, _ = remap.convection(evf, fields, kin, grid, dt, 0, limiter="vanleer", cfl=0.5,
+    e, c, _ = advection.convection(evf, fields, kin, grid, dt, 0, limiter="vanleer", cfl=0.5,
                                dilatation=False, max_substeps=1)
     np.testing.assert_allclose(new_evf, e, atol=1e-14)
     np.testing.assert_allclose(new_fields, c, atol=1e-13)

@@ -163,7 +163,7 @@ save_every = 0.5
 
 @pytest.mark.parametrize("edit,error,field", [
     (lambda t: "scene = 1\n" + t.replace("[scene]", "[sceen]"), jg.ParameterError, "scene"),
-    (lambda t: t.replace("[scene]", "[sceen]"), jg.errors.UnknownKeyError, "sceen"),
+    (lambda t: t.replace("[scene]", "[sceen]"), jg.UnknownKeyError, "sceen"),
     (lambda t: "params = 1\n" + t.replace("[params]\nchi = 1.0\n", ""), jg.ParameterError, "params"),
     (lambda t: t.replace("[params]", "[[params]]"), jg.ParameterError, "params"),
     (lambda t: t.replace("chi = 1.0", 'chi = "1.0"'), jg.ParameterError, "params.chi"),
@@ -177,9 +177,9 @@ save_every = 0.5
     (lambda t: t.replace("dx = 0.05", "dx = 1e-300"), jg.ParameterError, "scene.dx"),
     (lambda t: t.replace('"pulse"', "5"), jg.ParameterError, "scene.factory"),
     (lambda t: t + "[scheme]\ndilatation = 'yes'\n", jg.ParameterError, "scheme.dilatation"),
-    (lambda t: "chi = 0.1\n" + t, jg.errors.UnknownKeyError, "chi"),
-    (lambda t: t + "[scene.extra.deeper]\nx = 1\n", jg.errors.UnknownKeyError, "scene.extra"),
-    (lambda t: t + "[output]\n", jg.errors.UnknownKeyError, "output"),
+    (lambda t: "chi = 0.1\n" + t, jg.UnknownKeyError, "chi"),
+    (lambda t: t + "[scene.extra.deeper]\nx = 1\n", jg.UnknownKeyError, "scene.extra"),
+    (lambda t: t + "[output]\n", jg.UnknownKeyError, "output"),
 ])
 def test_scene_files_of_the_wrong_types(tmp_path, edit, error, field):
     (tmp_path / "ok.toml").write_text(PULSE)

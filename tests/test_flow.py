@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import flow
-from jaxgran import material as mat
-from jaxgran.grid import Grid
-from jaxgran.principal import principal_values
+from jaxgran.core.grid import Grid
+from jaxgran.mechanics import lagrangian
+from jaxgran.mechanics import material as mat
+from jaxgran.mechanics.principal import principal_values
 
 E, NU, RHO, G = 1e6, 0.3, 1500.0, 9.81
 PARAMS = jg.Params(E=E, nu=NU, rho=RHO)
@@ -22,11 +22,11 @@ def test_linear_velocity_gradient_exact_and_hourglass_free(dim):
     A = np.arange(1.0, 1.0 + dim * dim).reshape(dim, dim)
     x = np.stack([np.asarray(c) for c in grid.nodes()], axis=-1)
     vel = jnp.asarray(x @ A.T)
-    L = flow.velocity_gradient(vel, grid)
+    L = lagrangian.velocity_gradient(vel, grid)
     np.testing.assert_allclose(L, np.broadcast_to(A, grid.shape + (dim, dim)), rtol=1e-12)
-    hg = flow.hourglass_force(vel, jnp.ones(grid.shape), RHO, 30.0, grid, 0.1)
+    hg = lagrangian.hourglass_force(vel, jnp.ones(grid.shape), RHO, 30.0, grid, 0.1)
     assert float(jnp.abs(hg).max()) < 1e-9  # linear fields excite no hourglass mode
-    modes = flow.hourglass_modes(dim)
+    modes = lagrangian.hourglass_modes(dim)
     assert modes.shape == ({2: 1, 3: 4}[dim], 2**dim)
     np.testing.assert_allclose(modes @ modes.T, np.eye(len(modes)), atol=1e-14)
 
@@ -34,7 +34,7 @@ def test_linear_velocity_gradient_exact_and_hourglass_free(dim):
 def test_uniform_stress_gives_boundary_tractions_only():
     grid = Grid((4, 3), 0.5)
     stress = jnp.zeros(grid.shape + (4,)).at[..., 0].set(-2.0)  # uniform sigma_xx = -2 Pa
-    f = flow.internal_force(stress, jnp.ones(grid.shape), grid)
+    f = lagrangian.internal_force(stress, jnp.ones(grid.shape), grid)
     np.testing.assert_allclose(f[1:-1, :, 0], 0.0, atol=1e-14)  # interior nodes in equilibrium
     np.testing.assert_allclose(f[0, :, 0].sum(), -2.0 * 1.5)  # traction x height on the left face
     np.testing.assert_allclose(f[-1, :, 0].sum(), 2.0 * 1.5)
@@ -44,7 +44,7 @@ def test_uniform_stress_gives_boundary_tractions_only():
 def test_nodal_mass_conserves_cell_mass():
     grid = Grid((5, 4), 0.2)
     evf = jnp.linspace(0, 1, 20).reshape(5, 4)
-    np.testing.assert_allclose(flow.nodal_mass(evf, RHO, grid).sum(), RHO * evf.sum() * 0.04)
+    np.testing.assert_allclose(lagrangian.nodal_mass(evf, RHO, grid).sum(), RHO * evf.sum() * 0.04)
 
 
 def _column(dim, ny=40, dx=2.5e-3, steps=20000):
@@ -58,15 +58,15 @@ def _column(dim, ny=40, dx=2.5e-3, steps=20000):
             fixed[tuple(idx) + (a,)] = True
     fixed[(slice(None),) * (dim - 1) + (0,)] = True  # bottom fixed
     gravity = (0.0,) * (dim - 1) + (-G,)
-    dt = float(flow.stable_dt(E, NU, RHO, dx, 0.5))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, dx, 0.5))
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        return flow.lagrangian_step(s, evf, grid, dt, PARAMS, gravity, jnp.asarray(fixed),
+        return lagrangian.lagrangian_step(s, evf, grid, dt, PARAMS, gravity, jnp.asarray(fixed),
                                     damping=0.02)[0], None
 
     final = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])(
-        flow.FlowState.at_rest(grid, jnp.float64))
+        lagrangian.MechanicsState.at_rest(grid, jnp.float64))
     return grid, final
 
 
@@ -93,15 +93,15 @@ def test_pressure_pulse_speed():
     grid = Grid((2, 600), 1e-3)
     fixed = np.zeros(grid.node_shape + (2,), bool)
     fixed[0, :, 0] = fixed[-1, :, 0] = True
-    c = float(flow.elastic_wave_speed(E, NU, RHO))
-    dt = float(flow.stable_dt(E, NU, RHO, grid.dx, 0.5))
+    c = float(lagrangian.elastic_wave_speed(E, NU, RHO))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, grid.dx, 0.5))
     z = grid.axis_coords(1, "node")
     vel = np.zeros(grid.node_shape + (2,))
     vel[..., 1] = 1e-3 * np.exp(-(((z - 0.3) / 0.01) ** 2))
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        return flow.lagrangian_step(s, evf, grid, dt, PARAMS, (0.0, 0.0), jnp.asarray(fixed),
+        return lagrangian.lagrangian_step(s, evf, grid, dt, PARAMS, (0.0, 0.0), jnp.asarray(fixed),
                                     hourglass=0.0)[0], None
 
     run = jax.jit(lambda s: jax.lax.scan(body, s, None, length=150)[0])
@@ -112,7 +112,7 @@ def test_pressure_pulse_speed():
         a, b, d = v[i - 1], v[i], v[i + 1]
         return z[i] + 0.5 * grid.dx * (a - d) / (a - 2 * b + d)
 
-    s1 = run(flow.FlowState(jnp.asarray(vel), jnp.zeros(grid.shape + (4,)), jnp.zeros(grid.shape)))
+    s1 = run(lagrangian.MechanicsState(jnp.asarray(vel), jnp.zeros(grid.shape + (4,)), jnp.zeros(grid.shape)))
     s2 = run(s1)
     speed = (front(s2) - front(s1)) / (150 * dt)
     np.testing.assert_allclose(speed, c, rtol=0.02)
@@ -121,11 +121,11 @@ def test_pressure_pulse_speed():
 def test_periodic_axis_folds_nodes():
     """On a periodic axis a uniform layer has uniform nodal mass and no net internal force."""
     grid = Grid((6, 3), 0.1, periodic=(True, False))
-    mass = flow.nodal_mass(jnp.ones(grid.shape), RHO, grid)
+    mass = lagrangian.nodal_mass(jnp.ones(grid.shape), RHO, grid)
     np.testing.assert_allclose(mass[:, 1], mass[0, 1])  # every column alike, wrap included
     np.testing.assert_allclose(mass.sum() - mass[-1].sum(), RHO * 18 * 0.01)  # node n == node 0
     stress = jnp.zeros(grid.shape + (4,)).at[..., 3].set(1.0)  # uniform sigma_xy
-    f = flow.internal_force(stress, jnp.ones(grid.shape), grid)
+    f = lagrangian.internal_force(stress, jnp.ones(grid.shape), grid)
     np.testing.assert_allclose(f[:, 1, :], 0.0, atol=1e-14)  # interior rows balanced, wrap included
 
 
@@ -138,16 +138,16 @@ def _slope_speeds(phi, psi, theta, steps=12000):
     gravity = (G * np.sin(th), -G * np.cos(th))
     fixed = np.zeros(grid.node_shape + (2,), bool)
     fixed[:, 0, :] = True
-    dt = float(flow.stable_dt(E, NU, RHO, grid.dx, 0.5))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, grid.dx, 0.5))
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        s, _ = flow.lagrangian_step(s, evf, grid, dt, params, gravity, jnp.asarray(fixed),
+        s, _ = lagrangian.lagrangian_step(s, evf, grid, dt, params, gravity, jnp.asarray(fixed),
                                     material="mohr_coulomb")
         return s, jnp.max(jnp.abs(s.vel[..., 0]))
 
     _, vmax = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps))(
-        flow.FlowState.at_rest(grid, jnp.float64))
+        lagrangian.MechanicsState.at_rest(grid, jnp.float64))
     return np.asarray(vmax)
 
 
@@ -177,7 +177,7 @@ def test_grad_wrt_phi_through_2000_plastic_steps():
     gravity = (G * np.sin(th), -G * np.cos(th))
     fixed = np.zeros(grid.node_shape + (2,), bool)
     fixed[:, 0, :] = True
-    dt = float(flow.stable_dt(E, NU, RHO, grid.dx, 0.5))
+    dt = float(lagrangian.stable_dt(E, NU, RHO, grid.dx, 0.5))
     evf = jnp.ones(grid.shape)
 
     def speed(phi):
@@ -185,11 +185,11 @@ def test_grad_wrt_phi_through_2000_plastic_steps():
 
         @jax.checkpoint
         def block(s, _):
-            body = lambda s, _: (flow.lagrangian_step(  # noqa: E731
+            body = lambda s, _: (lagrangian.lagrangian_step(  # noqa: E731
                 s, evf, grid, dt, params, gravity, jnp.asarray(fixed), material="mohr_coulomb")[0], None)
             return jax.lax.scan(body, s, None, length=100)[0], None
 
-        final = jax.lax.scan(block, flow.FlowState.at_rest(grid, jnp.float64), None, length=20)[0]
+        final = jax.lax.scan(block, lagrangian.MechanicsState.at_rest(grid, jnp.float64), None, length=20)[0]
         return jnp.mean(final.vel[..., 0])
 
     grad = jax.jit(jax.grad(speed))(20.0)
@@ -209,16 +209,16 @@ def test_tension_cutoff_from_params(dim):
     stress = stress.at[2, :3].set(5e3)
     L, dt = jnp.zeros((3, dim, dim)), 1e-4
     base = dict(E=E, nu=NU, rho=RHO, phi=30.0, psi=10.0, cohesion=1e3)
-    capped = flow.constitutive(stress, L, dt, jg.Params(**base, sigma_t=500.0), "mohr_coulomb")[0]
+    capped = lagrangian.constitutive(stress, L, dt, jg.Params(**base, sigma_t=500.0), "mohr_coulomb")[0]
     np.testing.assert_allclose(principal_values(capped)[:, 0], 500.0, rtol=1e-12)
     apex = 1e3 / np.tan(np.deg2rad(30.0))
-    default = flow.constitutive(stress, L, dt, jg.Params(**base), "mohr_coulomb")[0]
+    default = lagrangian.constitutive(stress, L, dt, jg.Params(**base), "mohr_coulomb")[0]
     D, W = mat.rate_and_spin(L)
     old = mat.stress_update(stress, D, W, dt, E, NU, 30.0, 10.0, 1e3).stress  # sigma_t=None: the apex
     np.testing.assert_array_equal(default, old)
     assert float(principal_values(default)[:, 0].max()) <= apex * (1 + 1e-12)
     np.testing.assert_allclose(principal_values(default)[2], apex, rtol=1e-12)
-    dp = [flow.constitutive(stress, L, dt, jg.Params(**base, sigma_t=s), "drucker_prager")[0]
+    dp = [lagrangian.constitutive(stress, L, dt, jg.Params(**base, sigma_t=s), "drucker_prager")[0]
           for s in (500.0, np.inf)]
     np.testing.assert_array_equal(dp[0], dp[1])  # Drucker-Prager has no cut-off of its own
 
@@ -231,7 +231,7 @@ def test_grad_wrt_phi_finite_with_default_cutoff():
     for cut in (np.inf, 500.0):
         def total(phi, cut=cut):
             params = jg.Params(E=E, nu=NU, rho=RHO, phi=phi, psi=5.0, cohesion=1e3, sigma_t=cut)
-            return flow.constitutive(stress, L, 1e-4, params, "mohr_coulomb")[0]
+            return lagrangian.constitutive(stress, L, 1e-4, params, "mohr_coulomb")[0]
 
         jac = jax.jacrev(total)(30.0)
         assert bool(jnp.all(jnp.isfinite(jac))) and float(jnp.abs(jac[0]).max()) > 0

@@ -14,10 +14,9 @@ from hypothesis import strategies as st
 
 import jaxgran as jg
 from jaxgran import scenefile as sf
-from jaxgran.errors import JaxgranError, ParameterError, UnknownKeyError
-from jaxgran.initial import SPLITS
-from jaxgran.scheme import LIMITERS
-from jaxgran.step import EFFECTS
+from jaxgran.core.errors import JaxgranError, ParameterError, UnknownKeyError
+from jaxgran.core.scheme import EFFECTS, LIMITERS
+from jaxgran.setup.initial import SPLITS
 
 FIELDS = tuple(f.name for f in dataclasses.fields(jg.Params))
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from jaxgran import ParameterError
-from jaxgran.bodies import Box, Circle, Complement
-from jaxgran.grid import Grid, nodes_touching, solid_cells
+from jaxgran.core.grid import Grid, nodes_touching, solid_cells
+from jaxgran.geometry.shapes import Box, Circle, Complement
 
 
 def test_coordinates_and_shapes():

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import export, io
-from jaxgran.driver import _setup
+from jaxgran import io
+from jaxgran.io import export
+from jaxgran.run.driver import _setup
 
 PARAMS = jg.Params(chi=0.2, l_seg=2e-4)
 
@@ -36,7 +37,7 @@ def test_load_as_dict_and_as_trajectory(run_file):
     assert run.scene.grid == traj.scene.grid and run.scene.name == "prescribed_drum"
     assert run.n_saves == 3 and run.params["chi"] == pytest.approx(0.1)
     np.testing.assert_array_equal(run.conc, np.asarray(traj.conc))
-    np.testing.assert_array_equal(run.solid, np.asarray(traj.scene.flow.solid(traj.scene.grid)))
+    np.testing.assert_array_equal(run.solid, np.asarray(traj.scene.motion.solid(traj.scene.grid)))
     for index in (jg.metrics.mixing_index, jg.metrics.segregation_index, jg.metrics.interface_cells):
         np.testing.assert_array_equal(np.asarray(index(run)), np.asarray(index(traj)))
     # the stored flow is the one the run used (the driver's jitted setup)

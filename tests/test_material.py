@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from scipy.optimize import nnls
 
-from jaxgran import material as mat
-from jaxgran.principal import from_tensor, to_tensor
+from jaxgran.mechanics import material as mat
+from jaxgran.mechanics.principal import from_tensor, to_tensor
 
 SETTINGS = settings(max_examples=200, deadline=None, derandomize=True, database=None)
 ret = jax.jit(mat.return_mapping, static_argnames="yield_surface")

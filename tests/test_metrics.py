@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from jaxgran import metrics
-from jaxgran.grid import Grid
+from jaxgran.core.grid import Grid
 
 
 class _Traj:

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import pytest
 
 import jaxgran as jg
-from jaxgran.io import params_json
+from jaxgran.io.hdf5 import params_json
 
 
 @pytest.mark.parametrize("field,value", [("chi", -0.1), ("fill", 1.2), ("fill", 0.0), ("d_p", 0.0),

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import remap
-from jaxgran.grid import Grid
-from jaxgran.state import Kinematics
+from jaxgran.core.grid import Grid
+from jaxgran.core.state import Kinematics
+from jaxgran.transport import advection
 
 LIMITERS = ("upwind", "minmod", "vanleer", "superbee")
 
@@ -16,11 +16,11 @@ LIMITERS = ("upwind", "minmod", "vanleer", "superbee")
 @pytest.mark.parametrize("limiter", LIMITERS[1:])
 def test_limiters_in_sweby_region(limiter):
     r = jnp.linspace(-2.0, 6.0, 161)
-    phi = remap.limited_slope(r, jnp.ones_like(r), limiter)  # phi(r) for a unit downwind slope
+    phi = advection.limited_slope(r, jnp.ones_like(r), limiter)  # phi(r) for a unit downwind slope
     assert bool(jnp.all(phi[r <= 0] == 0.0))
     pos = r > 0
     assert bool(jnp.all(phi[pos] <= 2 * r[pos] + 1e-14)) and bool(jnp.all(phi <= 2.0 + 1e-14))
-    np.testing.assert_allclose(remap.limited_slope(1.0, 1.0, limiter), 1.0)  # phi(1) = 1
+    np.testing.assert_allclose(advection.limited_slope(1.0, 1.0, limiter), 1.0)  # phi(1) = 1
 
 
 def _translate(limiter, n, turns=1.0):
@@ -28,7 +28,7 @@ def _translate(limiter, n, turns=1.0):
     x = g.axis_coords(0)
     c0 = 0.5 + 0.4 * np.sin(2 * np.pi * x)
     kin = Kinematics((jnp.ones(n + 1),), jnp.zeros(n), jnp.zeros(n, bool))
-    f = jax.jit(lambda e, c, p: remap.convection(e, c, kin, g, 0.1, p, limiter=limiter, cfl=0.25,
+    f = jax.jit(lambda e, c, p: advection.convection(e, c, kin, g, 0.1, p, limiter=limiter, cfl=0.25,
                                                  dilatation=True, max_substeps=64))
     e, c = jnp.ones(n), jnp.asarray(c0)[None]
     for s in range(int(10 * turns)):
@@ -89,7 +89,7 @@ def test_no_flux_through_bodies():
     evf = jnp.where(solid, 0.0, 1.0)
     kin = Kinematics((jnp.ones((n + 1, n)), jnp.ones((n, n + 1)) * 0.5), jnp.zeros((n, n)), solid)
     conc = jnp.full((1, n, n), 0.3)
-    e, c, _ = remap.convection(evf, conc, kin, g, 0.2, 0, limiter="vanleer", cfl=0.25,
+    e, c, _ = advection.convection(evf, conc, kin, g, 0.2, 0, limiter="vanleer", cfl=0.25,
                                dilatation=False, max_substeps=64)
     assert float(e[8, 8]) == 0.0
     np.testing.assert_allclose(jnp.sum(e * c[0]), jnp.sum(evf * conc[0]), rtol=1e-14)

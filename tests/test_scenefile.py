@@ -64,11 +64,11 @@ def test_unknown_key_names_the_nearest(override, field, near):
 def test_unknown_key_in_a_file(tmp_path):
     text = sf.shipped()["zalesak"].read_text().replace("limiter =", "limitter =")
     (tmp_path / "z.toml").write_text(text)
-    with pytest.raises(jg.errors.UnknownKeyError, match=r"'scene.limitter' in .*z.toml: did you "
+    with pytest.raises(jg.UnknownKeyError, match=r"'scene.limitter' in .*z.toml: did you "
                                                         r"mean 'scene.limiter'\?"):
         sf.load_scene_file(tmp_path / "z.toml")
     (tmp_path / "t.toml").write_text(text + "\n[output]\nfolder = 'x'\n")
-    with pytest.raises(jg.errors.UnknownKeyError, match="unknown key 'output'"):
+    with pytest.raises(jg.UnknownKeyError, match="unknown key 'output'"):
         sf.load_scene_file(tmp_path / "t.toml")
 
 

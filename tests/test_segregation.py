@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran.cahn_hilliard import d2psi, dpsi, free_energy, psi
-from jaxgran.transport import percolation_flux
+from jaxgran.transport.cahn_hilliard import d2psi, dpsi, free_energy, psi
+from jaxgran.transport.diffusion import percolation_flux
 
 CHI, D_P, L_SEG, H = 0.1, 2e-3, 4e-5, 0.05
 

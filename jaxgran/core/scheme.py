@@ -1,0 +1,47 @@
+"""Static numerical choices of a scene (hashable): orders, limiters, splitting, safety factors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import require
+
+LIMITERS = ("upwind", "minmod", "vanleer", "superbee")
+SPLITTINGS = ("lie", "strang")
+EFFECTS = ("mechanics", "convection", "diffusion", "percolation", "cahn_hilliard")
+"""The operators a scene may list, in the order of splitting it chooses."""
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """Numerical scheme of a scene.
+
+    Args:
+        limiter: convection scheme: ``"upwind"`` (first order) or a MUSCL limiter
+            (``"minmod"``, ``"vanleer"``, ``"superbee"``; second order away from extrema).
+        cfl: largest Courant number of one directional convection sweep [-].
+        dilatation: add the Weymouth & Yue (2010) dilatation term in each directional sweep, so
+            that a discretely divergence-free flow keeps full cells exactly full.
+        diffusion_safety: fraction of the explicit diffusion / percolation limit used [-].
+        ch_safety: fraction of the explicit Cahn-Hilliard limit used [-].
+        splitting: ``"lie"`` (effects in order) or ``"strang"`` (symmetric, second order).
+        max_substeps: cap on the sub-steps any operator may take within one step.
+    """
+
+    limiter: str = "vanleer"
+    cfl: float = 0.25
+    dilatation: bool = True
+    diffusion_safety: float = 0.9
+    ch_safety: float = 0.5
+    splitting: str = "strang"
+    max_substeps: int = 16
+
+    def __post_init__(self):
+        require(self.limiter in LIMITERS, "scheme.limiter", self.limiter, f"one of {LIMITERS}")
+        require(0 < self.cfl <= 0.5, "scheme.cfl", self.cfl, "0 < cfl <= 0.5 [-]")
+        require(0 < self.diffusion_safety <= 1, "scheme.diffusion_safety", self.diffusion_safety,
+                "0 < diffusion_safety <= 1 [-]")
+        require(0 < self.ch_safety <= 1, "scheme.ch_safety", self.ch_safety, "0 < ch_safety <= 1 [-]")
+        require(self.splitting in SPLITTINGS, "scheme.splitting", self.splitting, f"one of {SPLITTINGS}")
+        require(isinstance(self.max_substeps, int) and self.max_substeps >= 1, "scheme.max_substeps",
+                self.max_substeps, "an integer >= 1")

@@ -1,0 +1,355 @@
+"""Differentiable calibration: fit Params to measured curves by gradient descent (optax).
+
+The loss is ``sum_k weight_k mean_i (y_k(t_i) - values_ki)^2`` over the targets, with the
+simulated curve ``y_k`` of :func:`jaxgran.simulate_pure` interpolated linearly at the
+target's times (see :mod:`jaxgran.targets`). Fitted parameters are optimised in an
+unconstrained space (:mod:`jaxgran.bounds`: log for positive parameters, a sigmoid onto
+``(lo, hi)`` where bounds are given). Gradients come from forward mode (one tangent per fitted
+parameter, batched with ``vmap``: cheapest for a handful of scalars, no memory growth) or
+reverse mode (``jax.grad`` through the driver's per-save-interval checkpoints).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..core.errors import JaxgranError, ParameterError, require
+from ..core.params import Params
+from ..run.driver import check_stability, plan, setup, simulate_pure
+from . import history as fit_history
+from .bounds import Bound, bound_for
+from .targets import Target, abscissa, observe, squared_error
+
+MODES = ("auto", "forward", "reverse")
+FORWARD_MAX = 4  # mode="auto": forward mode up to this many fitted parameters
+LEARNING_RATE = 0.05  # default Adam step in the unconstrained space (about 5 % of a log param)
+
+
+@dataclass(frozen=True)
+class Objective:
+    """The calibration loss as a pure function of the unconstrained parameters (static,
+    hashable: a new start, base Params or target data reuses the compiled loss).
+
+    Args:
+        scene: the Scene; fit: names of the fitted Params fields; bounds: their Bounds;
+        kinds: the targets' observables; t_end, save_every: the run's time plan [s].
+    """
+
+    scene: object
+    fit: tuple[str, ...]
+    bounds: tuple[Bound, ...]
+    kinds: tuple
+    t_end: float
+    save_every: float
+
+    @property
+    def save_times(self) -> np.ndarray:
+        n_saves = plan(self.scene, self.t_end, self.save_every)[0]
+        return np.arange(n_saves + 1) * self.save_every
+
+    def params(self, u, base: Params) -> Params:
+        """``base`` with the fitted fields set from the unconstrained ``u``."""
+        dtype = self.scene.dtype  # a float32 scene stays float32 when u is float64
+        return base.replace(
+            **{n: b.to_param(u[i]).astype(dtype) for i, (n, b) in enumerate(zip(self.fit, self.bounds))}
+        )
+
+    def unconstrained(self, params: Params) -> np.ndarray:
+        return np.array(
+            [b.to_unconstrained(float(getattr(params, n))) for n, b in zip(self.fit, self.bounds)]
+        )
+
+    def curves(self, u, base: Params) -> tuple:
+        """The simulated ``(x, y)`` curve of every target."""
+        traj = simulate_pure(self.scene, self.params(u, base), self.t_end, self.save_every)
+        return tuple(observe(kind, traj, self.save_times) for kind in self.kinds)
+
+    def loss_and_curves(self, u, base: Params, data):
+        """The weighted sum of the targets' mean squared errors (in the dtype of ``u``) and
+        the simulated curves ``(x, y)``. ``data``: per target ``(t, values, weight)`` arrays."""
+        total = jnp.zeros((), u.dtype)
+        curves = self.curves(u, base)
+        for (x, y), (t, v, w) in zip(curves, data):
+            total = total + squared_error(t, v, w, x, jnp.asarray(y, u.dtype))
+        return total, curves
+
+    def loss(self, u, base: Params, data) -> jax.Array:
+        return self.loss_and_curves(u, base, data)[0]
+
+
+@partial(jax.jit, static_argnames=("objective", "mode"))
+def value_and_grad(objective: Objective, mode: str, u, base, data):
+    """``((loss, curves), gradient)`` in the unconstrained space, by ``mode`` ``"forward"``
+    (one ``jvp`` tangent per fitted parameter, batched with ``vmap``) or ``"reverse"``
+    (``jax.grad``). The curves come along at no extra cost, so the final evaluation of a
+    calibration reuses the same compiled function."""
+    f = lambda v: objective.loss_and_curves(v, base, data)  # noqa: E731
+    if mode == "reverse":
+        return jax.value_and_grad(f, has_aux=True)(u)
+    basis = jnp.eye(u.shape[0], dtype=u.dtype)
+    jvp = lambda e: jax.jvp(f, (u,), (e,))  # noqa: E731
+    value, (dloss, _) = jax.vmap(jvp, out_axes=(None, 0))(basis)
+    return value, dloss
+
+
+_setup = jax.jit(setup, static_argnums=0)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What :func:`calibrate` found.
+
+    Attributes:
+        params: the fitted Params (the last iterate).
+        loss: the loss at every iterate, ``(iterations + 1,)`` (the last at ``params``).
+        history: fitted parameter -> its value at every iterate, ``(iterations + 1,)``.
+        curves: per target, ``(x, y)`` of the simulated curve at ``params`` (x: save times [s]).
+        targets: the targets fitted.
+        iterations: optimiser steps taken in all (resumed ones included).
+        wall_s: wall-clock time of this call [s] (compilation included).
+        mode: the gradient mode used (``"forward"`` or ``"reverse"``).
+    """
+
+    params: Params
+    loss: np.ndarray
+    history: dict
+    curves: tuple
+    targets: tuple
+    iterations: int
+    wall_s: float
+    mode: str
+
+
+def default_optimizer() -> optax.GradientTransformation:
+    """Adam with step :data:`LEARNING_RATE` in the unconstrained space."""
+    return optax.adam(LEARNING_RATE)
+
+
+def resolve_mode(mode: str, n_fit: int) -> str:
+    """``"auto"``: forward mode for at most :data:`FORWARD_MAX` parameters, else reverse."""
+    require(mode in MODES, "mode", mode, f"one of {MODES}")
+    if mode == "auto":
+        return "forward" if n_fit <= FORWARD_MAX else "reverse"
+    return mode
+
+
+def time_plan(targets, t_end: float | None, save_every: float | None):
+    """(t_end, save_every) [s]: by default the last target time, saved at about the targets'
+    median spacing (at most 1000 saves), a whole number of saves."""
+    timed = [tg for tg in targets if abscissa(tg.kind) == "t"]
+    require(bool(timed) or t_end is not None, "t_end", t_end, "a value when no target is a time curve")
+    t_max = max((max(tg.t) for tg in timed), default=t_end)
+    if save_every is None:
+        t_end = t_max if t_end is None else t_end
+        gaps = [np.median(np.diff(np.unique(tg.t))) for tg in timed if len(set(tg.t)) > 1]
+        spacing = min(gaps) if gaps else t_end
+        n = int(min(max(math.ceil(t_end / spacing - 1e-9), 1), 1000))
+        save_every = t_end / n
+    elif t_end is None:
+        t_end = save_every * max(1, math.ceil(t_max / save_every - 1e-9))
+    require(t_end > 0, "t_end", t_end, "t_end > 0 [s] (targets beyond t = 0)")
+    return float(t_end), float(save_every)
+
+
+def _targets(targets) -> tuple[Target, ...]:
+    targets = (targets,) if isinstance(targets, Target) else tuple(targets)
+    require(
+        len(targets) >= 1 and all(isinstance(tg, Target) for tg in targets),
+        "targets",
+        targets,
+        "one Target or a sequence of Targets",
+    )
+    return targets
+
+
+def _fingerprint(objective: Objective, params0: Params, targets) -> str:
+    scene = json.dumps(dataclasses.asdict(objective.scene), default=str, sort_keys=True)
+    return json.dumps(
+        {
+            "scene": scene,
+            "params0": params0.to_dict(),
+            "fit": objective.fit,
+            "bounds": [b.describe() for b in objective.bounds],
+            "targets": [tg.to_dict() for tg in targets],
+            "t_end": objective.t_end,
+            "save_every": objective.save_every,
+        },
+        sort_keys=True,
+    )
+
+
+def _check_substeps(objective: Objective, params: Params, iteration: int) -> None:
+    """Refuse an iterate whose operators would need more sub-steps than the scene's cap."""
+    scene = objective.scene
+    dt = plan(scene, objective.t_end, objective.save_every)[2]
+    kin, state = _setup(scene, params)
+    try:
+        check_stability(scene, state, params, kin, dt)
+    except ParameterError as e:
+        fitted = {n: float(getattr(params, n)) for n in objective.fit}
+        raise ParameterError(
+            e.field,
+            e.value,
+            f"{e.allowed}; at calibration iteration {iteration}, {fitted} (narrow the bounds)",
+        ) from e
+
+
+def calibrate(
+    scene,
+    params0: Params,
+    targets,
+    fit=("chi",),
+    optimizer=None,
+    steps: int = 100,
+    bounds: dict | None = None,
+    mode: str = "auto",
+    history: str | None = None,
+    t_end: float | None = None,
+    save_every: float | None = None,
+    progress: bool = False,
+) -> FitResult:
+    """Fit the ``fit`` fields of ``params0`` so that ``scene`` reproduces ``targets``.
+
+    Args:
+        scene: the Scene (its ``precision`` sets the loss dtype: float64 for tight fits).
+        params0: the starting Params; fields not in ``fit`` stay fixed.
+        targets: a :class:`Target` or a sequence of them.
+        fit: names of the Params fields to fit.
+        optimizer: an optax GradientTransformation on the unconstrained parameters (default:
+            Adam, step 0.05, about 5 % of a log-parametrised value per step).
+        steps: total number of optimiser steps (a resumed calibration counts its earlier ones).
+        bounds: name -> ``(lo, hi)`` (either may be None) overriding
+            :data:`jaxgran.bounds.DEFAULT_BOUNDS` (log for positive parameters, sigmoid for
+            fill (0, 1) and repose (0, 90) [deg]); the start must lie strictly inside.
+        mode: ``"forward"``, ``"reverse"`` or ``"auto"`` (forward up to 4 fitted parameters).
+        history: a ``.json`` (or ``.h5``) file written after every step; if it exists and
+            belongs to the same problem, the calibration continues from its last step.
+        t_end, save_every: the run's time plan [s] (default: :func:`time_plan`).
+        progress: print one line per step to stderr.
+    Returns:
+        a :class:`FitResult`.
+    Raises:
+        ParameterError: a bad input, or an iterate that would need more operator sub-steps
+            than ``scene.scheme.max_substeps``.
+    """
+    start_clock = time.perf_counter()
+    targets = _targets(targets)
+    fit = (fit,) if isinstance(fit, str) else tuple(fit)
+    fields = {f.name for f in dataclasses.fields(Params)}
+    for name in fit:
+        require(name in fields, "fit", name, f"Params fields from {sorted(fields)}")
+    require(len(set(fit)) == len(fit) >= 1, "fit", fit, "at least one field, each once")
+    require(isinstance(steps, int) and steps >= 0, "steps", steps, "an integer >= 0")
+    mode = resolve_mode(mode, len(fit))
+    t_end, save_every = time_plan(targets, t_end, save_every)
+    plan(scene, t_end, save_every)
+    objective = Objective(
+        scene,
+        fit,
+        tuple(bound_for(n, bounds) for n in fit),
+        tuple(tg.kind for tg in targets),
+        t_end,
+        save_every,
+    )
+    for name, b in zip(fit, objective.bounds):
+        x = float(getattr(params0, name))
+        require(b.contains(x), name, x, f"a start inside its bounds {b.describe()}")
+    for tg in (tg for tg in targets if abscissa(tg.kind) == "t"):
+        require(
+            min(tg.t) >= -1e-12 and max(tg.t) <= t_end * (1 + 1e-12),
+            "targets",
+            tg.name,
+            f"target times within [0, t_end = {t_end:g}] s",
+        )
+
+    dtype = jnp.result_type(float)
+    data = tuple(
+        (jnp.asarray(tg.t, dtype), jnp.asarray(tg.values, dtype), jnp.asarray(tg.weight, dtype))
+        for tg in targets
+    )
+    optimizer = optimizer or default_optimizer()
+    u = jnp.asarray(objective.unconstrained(params0), dtype)
+    opt_state = optimizer.init(u)
+
+    def physical(row):
+        return [float(b.to_param(v)) for b, v in zip(objective.bounds, row)]
+
+    us, losses = [np.asarray(u).tolist()], []
+    ps = [physical(us[0])]
+    key = _fingerprint(objective, params0, targets)
+    if history is not None and (record := fit_history.load(history)) is not None:
+        if record["fingerprint"] != key:
+            raise JaxgranError(
+                f"cannot resume {history}: it holds another calibration "
+                "(scene, start, fit, bounds, targets or time plan differ)"
+            )
+        us, losses, ps = record["u"], record["loss"], record["params"]
+        u = jnp.asarray(us[-1], dtype)
+        opt_state = fit_history.decode_tree(record["opt_state"], opt_state)
+    for i in range(len(losses), steps):
+        _check_substeps(objective, objective.params(u, params0), i)
+        (loss, _), grad = value_and_grad(objective, mode, u, params0, data)
+        if not (np.isfinite(float(loss)) and np.all(np.isfinite(np.asarray(grad)))):
+            raise JaxgranError(
+                f"calibration iteration {i}: non-finite loss or gradient at {dict(zip(fit, ps[-1]))}"
+            )
+        updates, opt_state = optimizer.update(grad, opt_state, u)
+        u = optax.apply_updates(u, updates)
+        losses.append(float(loss))
+        us.append(np.asarray(u).tolist())
+        ps.append(physical(us[-1]))
+        if history is not None:
+            fit_history.save(
+                history,
+                {
+                    "fingerprint": key,
+                    "fit": list(fit),
+                    "mode": mode,
+                    "loss": losses,
+                    "u": us,
+                    "params": ps,
+                    "opt_state": fit_history.encode_tree(opt_state),
+                },
+            )
+        if progress:
+            sys.stderr.write(
+                f"[calibrate] step {i + 1}/{steps} loss {float(loss):.6g} {dict(zip(fit, ps[-1]))}\n"
+            )
+
+    _check_substeps(objective, objective.params(u, params0), len(losses))
+    (final_loss, curves), _ = value_and_grad(objective, mode, u, params0, data)
+    rows = np.array(ps, float).reshape(len(ps), len(fit))
+    fitted = params0.replace(**{n: float(v) for n, v in zip(fit, rows[-1])})
+    return FitResult(
+        params=fitted,
+        loss=np.asarray(losses + [float(final_loss)]),
+        history={n: rows[:, i] for i, n in enumerate(fit)},
+        curves=tuple((np.asarray(x), np.asarray(y)) for x, y in curves),
+        targets=targets,
+        iterations=len(losses),
+        wall_s=time.perf_counter() - start_clock,
+        mode=mode,
+    )
+
+
+__all__ = [
+    "FitResult",
+    "Objective",
+    "Target",
+    "calibrate",
+    "default_optimizer",
+    "resolve_mode",
+    "time_plan",
+    "value_and_grad",
+]

@@ -1,0 +1,65 @@
+"""Grid contact between the material and rigid bodies, on the nodes (as in MPM codes:
+Bardenhagen, Brackbill & Sulsky 2000; York, Sulsky & Schreyer 2000).
+
+A node is in contact with a body where the body's signed distance at the node is below
+``band`` [m]. There the velocity relative to the body loses any component into the body (no
+penetration, separation allowed) and its tangential part is reduced by Coulomb friction: by at
+most ``mu`` times the normal velocity change (stick if that suffices). The impulse this takes,
+times the nodal mass, is the contact force on the material; its reaction and moment about the
+body's centre are returned for the body (torque on a drum or a blade shaft).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..core.grid import Grid
+
+
+def _normals(sdf, x):
+    """Unit outward normals of the body (grad of its SDF) at points ``x`` (tuple of arrays)."""
+    grad = jax.grad(lambda *p: sdf(p), argnums=tuple(range(len(x))))
+    g = jax.vmap(grad)(*(xi.ravel() for xi in x))
+    g = jnp.stack(g, axis=-1).reshape(x[0].shape + (len(x),))
+    n2 = jnp.sum(g**2, axis=-1, keepdims=True)
+    norm = jnp.where(n2 > 0, jnp.sqrt(jnp.where(n2 > 0, n2, 1.0)), 1.0)
+    return g / norm
+
+
+def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | None = None):
+    """Enforce no penetration and Coulomb friction ``mu`` [-] against one rigid body.
+
+    Args:
+        vel: trial nodal velocities [m/s], ``(*node_shape, dim)``; mass: nodal mass.
+        sdf: the body's signed distance (negative inside) as a function of the node coordinates
+            in the current configuration; body_vel: the body's velocity at the nodes, same
+            shape as ``vel``.
+        band: contact distance [m] (default half a cell).
+    Returns:
+        (velocity, force on the body [N per unit depth in 2D] per node, contact mask).
+    """
+    band = 0.5 * grid.dx if band is None else band
+    x = grid.nodes(vel.dtype)
+    n = _normals(sdf, x)
+    touching = (sdf(x) < band)[..., None]
+    rel = vel - body_vel
+    vn = jnp.sum(rel * n, axis=-1, keepdims=True)
+    approaching = touching & (vn < 0)
+    rel_t = rel - vn * n
+    vt2 = jnp.sum(rel_t**2, axis=-1, keepdims=True)
+    vt = jnp.where(vt2 > 0, jnp.sqrt(jnp.where(vt2 > 0, vt2, 1.0)), 0.0)  # safe for AD at vt = 0
+    # friction removes at most mu |vn| of the tangential speed (double-where: safe at vt = 0)
+    keep = jnp.where(vt > 0, jnp.maximum(0.0, 1.0 - mu * (-vn) / jnp.where(vt > 0, vt, 1.0)), 0.0)
+    new_rel = jnp.where(approaching, rel_t * keep, rel)
+    new = body_vel + new_rel
+    force_on_body = -mass[..., None] * (new - vel) / dt
+    return new, force_on_body, approaching[..., 0]
+
+
+def torque(force, grid: Grid, center, axis: int = 2):
+    """Moment [N m (per unit depth in 2D)] of nodal forces about ``center``, about +z in 2D
+    (or about ``axis`` in 3D)."""
+    x = grid.nodes(force.dtype)
+    a, b = [(1, 2), (2, 0), (0, 1)][axis] if grid.dim == 3 else (0, 1)
+    return jnp.sum((x[a] - center[a]) * force[..., b] - (x[b] - center[b]) * force[..., a])

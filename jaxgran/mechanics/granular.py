@@ -1,0 +1,210 @@
+"""The granular bulk as a deforming continuum: the Motion that the solid mechanics computes.
+
+:class:`GranularMechanics` sits in ``Scene.motion`` where a prescribed motion would, and carries
+what the solver needs that is static: the rigid bodies (drum walls, blades), gravity, the
+grid-boundary condition, the constitutive law and its numerical choices. Each step
+(:meth:`GranularMechanics.advance`, the ``"mechanics"`` effect) it runs the Lagrangian phase
+(:func:`jaxgran.mechanics.lagrangian.lagrangian_step`), then contact with every body
+(:func:`jaxgran.mechanics.contact.apply_contact`), and hands the transport operators the
+kinematics of that step: face velocities averaged from the nodes and the plastic shear rate.
+:meth:`GranularMechanics.advect` (the ``"convection"`` effect) remaps the material, its stress
+and plastic strain, the concentrations and the nodal momentum back to the grid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.errors import is_number, require
+from ..core.grid import Grid, solid_cells
+from ..core.motion import Motion
+from ..core.scheme import LIMITERS, Scheme
+from ..core.state import Kinematics, State
+from ..transport.advection import convection_dt
+from . import contact
+from .eulerian import face_velocities, remap_step
+from .lagrangian import MATERIALS, MechanicsState, lagrangian_step, nodal_mass, stable_dt
+
+WALLS = ("slip", "stick")
+
+
+@dataclass(frozen=True)
+class GranularMechanics(Motion):
+    """Motion computed by the Eulerian elastoplastic solver.
+
+    Args:
+        bodies: rigid bodies (:class:`jaxgran.bodies.MovingBody`) in contact with the material
+            with Coulomb friction ``Params.mu``.
+        gravity: acceleration [m/s^2], one entry per grid axis.
+        material: ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"elastic"``.
+        walls: the grid's own boundary (non-periodic axes): ``"slip"`` holds the normal
+            velocity at zero, ``"stick"`` every component.
+        hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
+            removed per step [-] (0 for dynamics).
+        safety: the flow step must satisfy ``dt <= safety dx / c_p`` (elastic wave speed).
+        geostatic: start from the at-rest stress of the bed (vertical stress ``-rho g depth``,
+            horizontal ``K0`` times it with Jaky's ``K0 = 1 - sin(phi)``) instead of zero.
+        field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
+            velocity (default: the scheme's, which remaps the material fraction).
+        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
+            default), which damps the volumetric ringing of the elastic bed.
+        loose_fill: a cell filled less than this [-] keeps only the share ``m / loose_fill``
+            of its remapped stress. Material that the remap carries into an empty cell brings
+            the stress of the cell it left; without this, a thin surface layer pushes its outer
+            nodes with ~2 p / (rho dx) however little material it holds, the free surface
+            boils into a load-bearing halo and the drum bed turns as a blob instead of rolling
+            (B1: the steady angle and the layer depend on E; with 0.5 the rolling is steady).
+    """
+
+    bodies: tuple = ()
+    gravity: tuple = (0.0, -9.81)
+    material: str = "mohr_coulomb"
+    walls: str = "slip"
+    hourglass: float = 0.05
+    damping: float = 0.0
+    safety: float = 0.5
+    geostatic: bool = True
+    field_limiter: str | None = None
+    bulk_viscosity: float = 0.06
+    loose_fill: float = 0.5
+    computed: ClassVar[bool] = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "bodies", tuple(self.bodies))
+        require(isinstance(self.gravity, (tuple, list)) and all(is_number(g) for g in self.gravity),
+                "gravity", self.gravity, "finite components [m/s^2]")
+        object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+        require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
+        require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
+        require(self.field_limiter is None or self.field_limiter in LIMITERS, "field_limiter",
+                self.field_limiter, f"None or one of {LIMITERS}")
+        require(is_number(self.hourglass) and self.hourglass >= 0, "hourglass", self.hourglass,
+                "hourglass >= 0 [-]")
+        require(is_number(self.damping) and 0 <= self.damping < 1, "damping", self.damping,
+                "0 <= damping < 1 [-]")
+        require(is_number(self.safety) and 0 < self.safety <= 1, "safety", self.safety, "0 < safety <= 1 [-]")
+        require(is_number(self.bulk_viscosity) and self.bulk_viscosity >= 0, "bulk_viscosity",
+                self.bulk_viscosity, "bulk_viscosity >= 0 [-]")
+        require(is_number(self.loose_fill) and 0 <= self.loose_fill <= 1, "loose_fill", self.loose_fill,
+                "0 <= loose_fill <= 1 [-]")
+
+    def check(self, grid: Grid) -> None:
+        """Refuse a motion that does not fit ``grid``."""
+        require(len(self.gravity) == grid.dim, "gravity", self.gravity, f"{grid.dim} components [m/s^2]")
+
+    def solid(self, grid: Grid):
+        """Cells inside a body of fixed shape (walls); their faces carry no flux. Moving
+        blades act through contact only."""
+        out = jnp.zeros(grid.shape, bool)
+        for body in self.bodies:
+            if not body.moves_shape:
+                out = out | solid_cells(grid, body.sdf)
+        return out
+
+    def kinematics(self, params, grid: Grid, dtype) -> Kinematics:
+        """The kinematics before the first step: at rest."""
+        zero = tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim))
+        return Kinematics(zero, jnp.zeros(grid.shape, dtype), self.solid(grid))
+
+    def fixed(self, grid: Grid) -> np.ndarray:
+        """Velocity components held at zero on the grid boundary, ``(*node_shape, dim)``."""
+        out = np.zeros(grid.node_shape + (grid.dim,), bool)
+        for a in range(grid.dim):
+            if grid.periodic[a]:
+                continue
+            for end in (0, grid.shape[a]):
+                idx = [slice(None)] * grid.dim
+                idx[a] = end
+                if self.walls == "stick":
+                    out[tuple(idx)] = True
+                else:
+                    out[tuple(idx) + (a,)] = True
+        return out
+
+    def up_axis(self) -> int:
+        return int(np.argmax(np.abs(self.gravity)))
+
+    def material_fraction(self, state: State):
+        """The conserved mass fraction ``m`` (``evf = min(m, 1)``) is what transport weighs by."""
+        return state.mechanics.m
+
+    def initial(self, params, grid: Grid, state: State) -> State:
+        """``state`` with its mechanics at rest, mass fraction ``m = evf``, and the geostatic
+        stress if asked for."""
+        return dataclasses.replace(state, mechanics=self._at_rest(params, grid, state.evf))
+
+    def _at_rest(self, params, grid: Grid, evf) -> MechanicsState:
+        flow = MechanicsState.at_rest(grid, evf.dtype)
+        stress = flow.stress
+        if self.geostatic:
+            up = self.up_axis()
+            g = abs(self.gravity[up])
+            above = jnp.flip(jnp.cumsum(jnp.flip(evf, up), up), up) - 0.5 * evf
+            sv = -params.rho * g * grid.dx * above * (evf > 0)
+            k0 = 1.0 - jnp.sin(jnp.deg2rad(params.phi)) if self.material != "elastic" else (
+                params.nu / (1.0 - params.nu))
+            normal = [k0 * sv] * 3
+            normal[up] = sv
+            shear = [jnp.zeros_like(sv)] * (1 if grid.dim == 2 else 3)
+            stress = jnp.stack(normal + shear, axis=-1).astype(evf.dtype)
+        n = len(self.bodies)
+        return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
+                                   torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf))
+
+    def dt_limit(self, params, grid: Grid):
+        """Largest stable flow step [s]."""
+        return stable_dt(params.E, params.nu, params.rho, grid.dx, self.safety)
+
+    def advance(self, state: State, params, kin: Kinematics, grid: Grid, dt: float):
+        """Lagrangian phase and body contact over ``dt`` [s] from ``state.t``, in the state's
+        precision whatever the params' dtype.
+
+        Returns (State, the step's Kinematics for transport).
+        """
+        params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, state.evf.dtype), params)
+        flow, evf, t = state.mechanics, state.evf, state.t
+        fixed = jnp.asarray(self.fixed(grid))
+        new, gamma_dot = lagrangian_step(
+            flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
+            hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
+            bulk_viscosity=self.bulk_viscosity,
+        )
+        mass = nodal_mass(flow.m, params.rho, grid)
+        x = grid.nodes(evf.dtype)
+        tb = t + 0.5 * dt  # bodies at mid-step, where the new velocity applies
+        vel, force, torques = new.vel, jnp.zeros_like(new.vel), []
+        for body in self.bodies:
+            vel, f, _ = contact.apply_contact(vel, mass, grid, lambda y, b=body: b.distance(y, tb, params),
+                                              body.velocity(x, tb, params), params.mu, dt)
+            force = force + f
+            axis = body.motion.axis
+            torques.append(contact.torque(f, grid, body.motion.center, axis))
+        vel = jnp.where(fixed | (mass <= 0)[..., None], 0.0, vel)
+        torque = jnp.stack(torques) if torques else jnp.zeros((0,), vel.dtype)
+        new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype),
+                                  gamma_dot=gamma_dot)
+        kin = Kinematics(tuple(face_velocities(vel, grid)), gamma_dot, self.solid(grid))
+        return dataclasses.replace(state, mechanics=new), kin
+
+    def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
+        """The Eulerian phase: material, stress, plastic strain, concentrations and momentum
+        back to the grid over ``dt`` [s] (``scheme.limiter`` for the material fraction).
+        Returns (State, Courant ratio to ``scheme.cfl``)."""
+        limiter, cfl = scheme.limiter, scheme.cfl
+        flow = state.mechanics
+        ns, nc = state.conc.shape[0], flow.stress.shape[-1]
+        fields = jnp.concatenate([state.conc, jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
+        vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
+                                    limiter=limiter, field_limiter=self.field_limiter)
+        vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
+        thin = jnp.clip(m / self.loose_fill, 0.0, 1.0) if self.loose_fill > 0 else (m > 0).astype(m.dtype)
+        stress = thin[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
+        flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
+        ratio = dt / convection_dt(kin, grid, cfl)
+        return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], mechanics=flow), ratio

@@ -1,0 +1,239 @@
+"""Lagrangian phase of the Eulerian elastoplastic flow solver on the fixed grid.
+
+One-point quadrature of the 4-node quad (2D, plane strain) / 8-node brick (3D) elements that the
+grid's cells are: velocities at the nodes, stress at the cell centres. A step computes the
+velocity gradient at every cell centre, updates the stress with a constitutive law, assembles
+nodal internal forces ``f = -sum_cells evf V sigma . grad N`` (material fills a fraction evf of
+its cell), adds a viscous hourglass force for the zero-energy modes of one-point quadrature
+(Flanagan & Belytschko 1981) and gravity, and advances the nodal velocities explicitly. The
+Eulerian remap of the fields and contact with rigid bodies come on top of this phase.
+
+Stresses are stored per cell in the component form of :mod:`jaxgran.material` (tension
+positive, Pa): (xx, yy, zz, xy) in plane strain, where zz evolves with zero strain rate, or
+(xx, yy, zz, xy, xz, yz) in 3D. The constitutive law is a static choice: ``"elastic"``,
+``"mohr_coulomb"`` or ``"drucker_prager"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.grid import Grid
+from . import material as mat
+from .principal import to_tensor
+
+MATERIALS = ("elastic",) + mat.SURFACES
+
+
+class MechanicsState(eqx.Module):
+    """Fields of the computed solid mechanics (``State.mechanics``); the saved ones are
+    :data:`MECHANICS_FIELDS`.
+
+    Attributes:
+        vel: nodal velocity [m/s], ``(*node_shape, dim)``.
+        stress: cell stress [Pa], ``(*shape, 4 or 6)``.
+        eps_p: equivalent plastic strain [-], ``shape``.
+        m: material mass per cell as a volume fraction at the density ``Params.rho`` [-],
+            ``shape`` (None outside coupled runs). The remap conserves it exactly; the volume
+            fraction is ``evf = min(m, 1)``, so elastic compression (``m > 1`` by about p / K)
+            never overfills a cell.
+        force: contact force on the bodies [N (per unit depth in 2D)] per node, last step.
+        torque: per body, moment of its contact force about its centre [N m (per unit
+            depth in 2D)], last step, ``(n_bodies,)``.
+        gamma_dot: plastic shear rate per cell [1/s], last step (what transport sees).
+    """
+
+    vel: jnp.ndarray
+    stress: jnp.ndarray
+    eps_p: jnp.ndarray
+    m: jnp.ndarray = None
+    force: jnp.ndarray = None
+    torque: jnp.ndarray = None
+    gamma_dot: jnp.ndarray = None
+
+    @classmethod
+    def at_rest(cls, grid: Grid, dtype) -> MechanicsState:
+        return cls(
+            jnp.zeros(grid.node_shape + (grid.dim,), dtype),
+            jnp.zeros(grid.shape + (4 if grid.dim == 2 else 6,), dtype),
+            jnp.zeros(grid.shape, dtype),
+        )
+
+
+MECHANICS_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot")
+"""The MechanicsState fields that runs save (``Trajectory.mechanics``, HDF5 group ``mechanics``)."""
+
+
+def _corners(dim: int):
+    return list(itertools.product((0, 1), repeat=dim))
+
+
+def _corner_slice(grid: Grid, corner):
+    """Nodes at ``corner`` (0/1 per axis) of every cell, as a slice of a nodal array."""
+    return tuple(slice(c, c + n) for c, n in zip(corner, grid.shape))
+
+
+def shape_gradients(grid: Grid) -> np.ndarray:
+    """grad N of every corner node at the cell centre [1/m], ``(2^dim, dim)``:
+    ``dN/dx_i = s_i / (2^(dim-1) dx)`` with ``s_i = +-1`` the corner's side along axis i."""
+    signs = np.array([[2 * c - 1 for c in corner] for corner in _corners(grid.dim)], float)
+    return signs / (2 ** (grid.dim - 1) * grid.dx)
+
+
+def hourglass_modes(dim: int) -> np.ndarray:
+    """The zero-energy modes of one-point quadrature on a square / cube cell, ``(modes, 2^dim)``:
+    products of two or more corner signs (1 mode in 2D, 4 in 3D), orthogonal to every linear
+    velocity field, normalised to unit length."""
+    signs = np.array([[2 * c - 1 for c in corner] for corner in _corners(dim)], float)
+    modes = [np.prod(signs[:, list(axes)], axis=1)
+             for k in range(2, dim + 1) for axes in itertools.combinations(range(dim), k)]
+    modes = np.array(modes)
+    return modes / np.linalg.norm(modes, axis=1, keepdims=True)
+
+
+def gather(nodal, grid: Grid):
+    """Values of a nodal field at each cell's corners: ``(*shape, 2^dim, ...)``."""
+    return jnp.stack([nodal[_corner_slice(grid, c)] for c in _corners(grid.dim)], axis=grid.dim)
+
+
+def scatter(per_corner, grid: Grid):
+    """Sum per-cell corner contributions ``(*shape, 2^dim, ...)`` onto the nodes. On a periodic
+    axis the first and last node planes are one node: their sums are added and copied to both."""
+    out = jnp.zeros(grid.node_shape + per_corner.shape[grid.dim + 1:], per_corner.dtype)
+    for k, c in enumerate(_corners(grid.dim)):
+        out = out.at[_corner_slice(grid, c)].add(per_corner[(slice(None),) * grid.dim + (k,)])
+    for a in range(grid.dim):
+        if grid.periodic[a]:
+            n = grid.shape[a]
+            first = [slice(None)] * out.ndim
+            last = list(first)
+            first[a], last[a] = 0, n
+            both = out[tuple(first)] + out[tuple(last)]
+            out = out.at[tuple(first)].set(both).at[tuple(last)].set(both)
+    return out
+
+
+def nodal_mass(evf, rho, grid: Grid):
+    """Lumped nodal mass [kg per unit depth in 2D]: each cell's ``rho evf V`` shared equally by
+    its corners."""
+    cell = rho * evf * grid.cell_volume / 2**grid.dim
+    return scatter(jnp.repeat(cell[..., None], 2**grid.dim, axis=-1), grid)
+
+
+def velocity_gradient(vel, grid: Grid):
+    """L_ij = dv_i/dx_j at the cell centres [1/s], ``(*shape, dim, dim)``."""
+    return jnp.einsum("...ki,kj->...ij", gather(vel, grid), jnp.asarray(shape_gradients(grid), vel.dtype))
+
+
+def internal_force(stress, evf, grid: Grid):
+    """Nodal internal forces [N (per unit depth in 2D)], ``(*node_shape, dim)``:
+    ``f_a = -sum_cells evf V sigma . grad N_a``."""
+    d = grid.dim
+    grad_n = jnp.asarray(shape_gradients(grid), stress.dtype)
+    per_corner = -jnp.einsum("...ij,kj->...ki", to_tensor(stress)[..., :d, :d], grad_n)
+    return scatter(per_corner * (evf * grid.cell_volume)[..., None, None], grid)
+
+
+def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
+    """Viscous hourglass control: nodal forces ``-k Gamma (Gamma . v)`` per mode, with
+    ``k = coefficient rho c evf dx^(dim-1)`` [kg/s per unit depth in 2D]."""
+    modes = jnp.asarray(hourglass_modes(grid.dim), vel.dtype)
+    v = gather(vel, grid)  # (*shape, corners, dim)
+    amp = jnp.einsum("mk,...ki->...mi", modes, v)
+    k = coefficient * rho * wave_speed * evf * grid.dx ** (grid.dim - 1)
+    per_corner = -jnp.einsum("mk,...mi->...ki", modes, amp) * k[..., None, None]
+    return scatter(per_corner, grid)
+
+
+def bulk_viscous_stress(L, rho, wave_speed, dx: float, coefficient: float):
+    """Linear bulk viscosity, the explicit-dynamics damping of volumetric ringing: an isotropic
+    stress ``b1 rho c dx tr(L)`` [Pa] in stored form (added to the internal force only, never
+    to the material's stress), zero for ``b1 = 0``."""
+    d = L.shape[-1]
+    tr = jnp.trace(L, axis1=-2, axis2=-1)
+    p = coefficient * rho * wave_speed * dx * tr
+    n = 4 if d == 2 else 6
+    iso = jnp.asarray([1.0, 1.0, 1.0] + [0.0] * (n - 3), L.dtype)
+    return p[..., None] * iso
+
+
+def elastic_wave_speed(E, nu, rho):
+    """P-wave speed sqrt((K + 4G/3) / rho) [m/s]."""
+    return jnp.sqrt(E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) / rho)
+
+
+def stable_dt(E, nu, rho, dx: float, safety: float = 0.5):
+    """Explicit step limit ``safety dx / c_p`` [s]."""
+    return safety * dx / elastic_wave_speed(E, nu, rho)
+
+
+def constitutive(stress, L, dt, params, material: str):
+    """Stress update over ``dt`` [s] from the velocity gradient ``L`` with the Jaumann rate.
+
+    Returns (stress [Pa], equivalent plastic strain increment [-], plastic shear rate
+    gamma_dot = sqrt(2 e_p : e_p) [1/s]); the plastic parts are zero for ``"elastic"``.
+    """
+    D, W = mat.rate_and_spin(L)
+    if material == "elastic":
+        K, G = mat.elastic_moduli(params.E, params.nu)
+        new = mat.elastic_trial(mat.jaumann_rotation(stress, W, dt), D * dt, K, G)
+        zero = jnp.zeros(stress.shape[:-1], stress.dtype)
+        return new, zero, zero
+    sigma_t = params.sigma_t if material == "mohr_coulomb" else None  # Drucker-Prager: its apex
+    res = mat.stress_update(
+        stress, D, W, dt, params.E, params.nu, params.phi, params.psi, params.cohesion, sigma_t,
+        yield_surface=material,
+    )
+    return res.stress, res.deps_eq, mat.shear_rate(res.deps_p, dt)
+
+
+def lagrangian_step(
+    state: MechanicsState,
+    evf,
+    grid: Grid,
+    dt,
+    params,
+    gravity,
+    fixed,
+    *,
+    material: str = "elastic",
+    hourglass: float = 0.05,
+    damping: float = 0.0,
+    mass_fraction=None,
+    bulk_viscosity: float = 0.0,
+):
+    """One explicit Lagrangian step on the fixed grid.
+
+    Args:
+        evf: material volume fraction per cell [-]; params: :class:`jaxgran.Params` (E, nu,
+            rho and, for plastic materials, phi, psi, cohesion).
+        gravity: acceleration vector [m/s^2], length dim.
+        fixed: boolean ``(*node_shape, dim)``: velocity components held at zero (walls).
+        material: ``"elastic"``, ``"mohr_coulomb"`` or ``"drucker_prager"`` (static).
+        hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
+            removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
+        mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
+        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (see :func:`bulk_viscous_stress`).
+    Returns (MechanicsState, plastic shear rate per cell [1/s]); the stress is updated from the
+    velocities at the start of the step (leapfrog).
+    """
+    L = velocity_gradient(state.vel, grid)
+    stress, deps_eq, gamma_dot = constitutive(state.stress, L, dt, params, material)
+    rho = params.rho
+    mass = nodal_mass(evf if mass_fraction is None else mass_fraction, rho, grid)
+    c = elastic_wave_speed(params.E, params.nu, rho)
+    force = internal_force(stress + bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity), evf, grid)
+    force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
+    force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
+    tiny = jnp.finfo(mass.dtype).tiny
+    occupied = mass > 1e-9 * jnp.max(mass)
+    acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
+    vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
+    eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
+    stress = stress.astype(state.stress.dtype)
+    return dataclasses.replace(state, vel=vel, stress=stress, eps_p=eps_p), gamma_dot

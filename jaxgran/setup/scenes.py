@@ -1,0 +1,294 @@
+"""Scenes: static, hashable descriptions of a run (grid, kinematics, initial state, effects,
+scheme, step), and the built-in scene factories.
+
+Physical numbers a user may fit are not here but in :class:`jaxgran.Params`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+
+from ..core.errors import ParameterError, is_number, require
+from ..core.grid import Grid
+from ..core.motion import Motion
+from ..core.scheme import EFFECTS, Scheme
+from ..geometry.rigid import MovingBody, RigidMotion
+from ..geometry.shapes import Box, Circle, Complement, Intersection, RoundedBox, Union
+from ..mechanics.granular import GranularMechanics
+from ..mechanics.lagrangian import stable_dt
+from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
+from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
+
+PRECISIONS = ("float32", "float64")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A run's static configuration.
+
+    Args:
+        name: scene name (for files and reports).
+        grid: the Eulerian grid.
+        motion: what moves the bulk (:class:`jaxgran.core.motion.Motion`): a prescribed motion
+            of :mod:`jaxgran.setup.prescribed` or the computed
+            :class:`jaxgran.mechanics.granular.GranularMechanics`.
+        initial: the initial-state recipe (:mod:`jaxgran.setup.initial`).
+        effects: which operators run, in splitting order (see :func:`jaxgran.run.step.compose`).
+        dt: time step of the driver [s]; operators sub-step inside it as their limits require.
+        scheme: numerical choices.
+        up_axis: the axis pointing against gravity (percolation acts along it).
+        precision: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
+    """
+
+    name: str
+    grid: Grid
+    motion: Motion
+    initial: object
+    effects: tuple[str, ...]
+    dt: float
+    scheme: Scheme = field(default_factory=Scheme)
+    up_axis: int = 1
+    precision: str = "float32"
+
+    def __post_init__(self):
+        object.__setattr__(self, "effects", tuple(self.effects))
+        require(isinstance(self.motion, Motion), "motion", type(self.motion).__name__,
+                "a Motion (a prescribed motion of jaxgran.setup.prescribed or GranularMechanics)")
+        require(("mechanics" in self.effects) == self.motion.computed, "effects", self.effects,
+                "'mechanics' exactly when the scene's motion is computed (GranularMechanics)")
+        if self.motion.computed:
+            require(self.effects[0] == "mechanics", "effects", self.effects, "'mechanics' first")
+        self.motion.check(self.grid)
+        for e in self.effects:
+            require(e in EFFECTS, "effects", self.effects, f"effects from {EFFECTS}")
+        require(len(set(self.effects)) == len(self.effects), "effects", self.effects,
+                "each effect at most once")
+        require(len(self.effects) >= 1, "effects", self.effects, "at least one effect")
+        require(is_number(self.dt) and self.dt > 0, "dt", self.dt, "finite dt > 0 [s]")
+        require(0 <= self.up_axis < self.grid.dim, "up_axis", self.up_axis,
+                f"0 <= up_axis < {self.grid.dim}")
+        require(self.precision in PRECISIONS, "precision", self.precision, f"one of {PRECISIONS}")
+
+    @property
+    def dtype(self):
+        if self.precision == "float64" and not jax.config.jax_enable_x64:
+            raise ParameterError("precision", self.precision,
+                                 "jax_enable_x64 switched on for float64 runs")
+        return jnp.dtype(self.precision)
+
+
+def _scheme(scheme, **kw):
+    return scheme if scheme is not None else Scheme(**kw)
+
+
+def pulse(dim: int = 1, dx: float = 0.02, half_width: float = 1.0, t0: float = 10.0,
+          dt: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """A1: Gaussian pulse diffusing in a box [-half_width, half_width]^dim [m] with zero-flux
+    walls; D = chi * shear_rate * d_p^2 from the params; the pulse was released ``t0`` [s] ago."""
+    require(is_number(dim, integer=True) and dim in (1, 2, 3), "dim", dim, "1, 2 or 3")
+    require(is_number(half_width) and half_width > 0, "half_width", half_width, "half_width > 0 [m]")
+    require(is_number(dx) and dx > 0 and 2 * half_width / dx < 2 ** (31 / dim), "dx", dx,
+            f"dx > 0 [m], and under 2^31 cells: dx > {2 * half_width / 2 ** (31 / dim):.3g} m")
+    require(is_number(t0) and 0 < t0 <= 1e100, "t0", t0, "0 < t0 <= 1e100 [s]")
+    grid = Grid.box([-half_width] * dim, [half_width] * dim, dx)
+    scale = (4 * 3.141592653589793 * 1e-3 * t0) ** (dim / 2)  # peak 1 at D = 1e-3 m^2/s
+    initial = GaussianPulse(center=(0.0,) * dim, t0=t0, scale=scale)
+    return Scene("pulse", grid, Still(), initial, ("diffusion",), dt,
+                 _scheme(scheme, max_substeps=64), up_axis=dim - 1, precision=precision)
+
+
+def zalesak(n: int = 100, limiter: str = "vanleer", dt: float = 0.01,
+            precision: str = "float32") -> Scene:
+    """A2: Zalesak's slotted disk in the unit square, turned rigidly about the centre at
+    ``params.rpm`` (60 rpm: one turn per second)."""
+    require(is_number(n, integer=True) and 20 <= n <= 46340, "n", n,
+            "an integer 20 <= n <= 46340 cells per side (n^2 < 2^31 cells)")
+    grid = Grid((n, n), 1.0 / n)
+    flow = SolidRotation(center=(0.5, 0.5), radius=0.5)
+    initial = SlottedDisk(center=(0.5, 0.75), radius=0.15, slot_width=0.05, slot_top=0.85)
+    return Scene("zalesak", grid, flow, initial, ("convection",), dt,
+                 Scheme(limiter=limiter, max_substeps=64), precision=precision)
+
+
+def sheared_layer(height: float = 0.05, dx: float = 1e-3, dt: float = 0.05,
+                  scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """A3: a layer of height ``height`` [m] in uniform simple shear at ``params.shear_rate``
+    (periodic along x, zero-flux walls top and bottom), initially mixed at c = 0.5, with
+    percolation and diffusion (convection along x would leave the x-uniform layer unchanged)."""
+    require(is_number(height) and height > 0, "height", height, "height > 0 [m]")
+    require(is_number(dx) and dx > 0 and 8 <= height / dx < 2**29, "dx", dx,
+            f"dx <= height / 8 = {height / 8:g} m, and under 2^31 cells: dx > {height / 2**29:.3g} m")
+    grid = Grid((4, int(round(height / dx))), dx, periodic=(True, False))
+    return Scene("sheared_layer", grid, SimpleShear(0, 1), Uniform(c0=0.5),
+                 ("percolation", "diffusion"), dt,
+                 _scheme(scheme, max_substeps=64), up_axis=1, precision=precision)
+
+
+def cahn_hilliard_box(n: int = 64, length: float = 0.064, dim: int = 1, amplitude: float = 1e-3,
+                      mode: int = 1, noise: float = 0.0, dt: float = 0.01,
+                      precision: str = "float32") -> Scene:
+    """A4: periodic box of side ``length`` [m] at c = 0.5 plus a cosine mode (and noise), with
+    the Cahn-Hilliard term only; the shear rate is ``params.shear_rate``."""
+    require(is_number(dim, integer=True) and dim in (1, 2), "dim", dim, "1 or 2")
+    require(is_number(n, integer=True) and 1 <= n and int(n) ** dim < 2**31, "n", n,
+            "an integer n >= 1 cells per side, n^dim < 2^31 cells")
+    require(is_number(length) and length > 0, "length", length, "length > 0 [m]")
+    require(is_number(mode, integer=True) and mode >= 0, "mode", mode, "an integer mode >= 0 [-]")
+    require(is_number(noise) and 0 <= noise < 0.5, "noise", noise, "0 <= noise < 0.5 [-]")
+    require(is_number(amplitude) and abs(amplitude) + noise < 0.5, "amplitude", amplitude,
+            f"|amplitude| < 0.5 - noise = {0.5 - noise:g} [-], so that 0 < c < 1")
+    grid = Grid((n,) * dim, length / n, periodic=(True,) * dim)
+    initial = Uniform(c0=0.5, amplitude=amplitude, mode=mode, noise=noise)
+    return Scene("cahn_hilliard", grid, Still(), initial, ("cahn_hilliard",), dt,
+                 Scheme(max_substeps=256), up_axis=0, precision=precision)
+
+
+def prescribed_drum(diameter: float = 0.07, dx: float = 1.5e-3,
+                    effects=("diffusion", "convection"), split: str = "left_right",
+                    dt: float = 0.01, length: float | None = None, scheme: Scheme | None = None,
+                    precision: str = "float32") -> Scene:
+    """Rotating drum in the rolling regime with the prescribed flow of :class:`RollingDrum`
+    (speed, fill, dynamic angle and layer depth from the params), quasi-2D, or 3D with an axial
+    ``length`` [m] (periodic along the axis)."""
+    require(is_number(diameter) and diameter > 0, "diameter", diameter, "diameter > 0 [m]")
+    require(is_number(dx) and dx > 0 and 12 <= diameter / dx <= 46000, "dx", dx,
+            f"diameter / 46000 <= dx <= diameter / 12 = {diameter / 12:g} m")
+    require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
+    r = 0.5 * diameter + dx
+    if length is None:
+        grid = Grid.box([-r, -r], [r, r], dx)
+    else:
+        require(is_number(length) and 2 * dx <= length and (diameter / dx + 2) ** 2 * length / dx < 2**31,
+                "length", length, f"length >= 2 dx = {2 * dx:g} m, and under 2^31 cells")
+        grid = Grid.box([-r, -r, 0.0], [r, r, length], dx, periodic=(False, False, True))
+    flow = RollingDrum(diameter)
+    return Scene("prescribed_drum", grid, flow, DrumBed(flow, split), tuple(effects), dt,
+                 _scheme(scheme), up_axis=1, precision=precision)
+
+
+def _sizes(dx, least_cells: int, **lengths) -> None:
+    """Refuse non-numeric or non-positive lengths [m], and a ``dx`` [m] that leaves the smallest
+    of them fewer than ``least_cells`` cells or the box 2^31 cells or more."""
+    for name, value in lengths.items():
+        require(is_number(value) and value > 0, name, value, f"{name} > 0 [m]")
+    least = min(lengths.values())
+    require(is_number(dx) and dx > 0 and least / dx >= least_cells, "dx", dx,
+            f"0 < dx <= {least / least_cells:g} m ({least_cells} cells across the smallest feature)")
+    cells = 1.0
+    for value in lengths.values():
+        cells *= value / dx + 4
+    require(cells < 2**31, "dx", dx, "a grid under 2^31 cells")
+
+
+def _flow_dt(dx: float, safety: float, E: float = 1e6, nu: float = 0.3, rho: float = 930.0) -> float:
+    """A flow step [s] 0.9 times the elastic limit for the default material (a stiffer
+    material in the params is refused before the run with the dt it needs)."""
+    return 0.9 * float(stable_dt(E, nu, rho, dx, safety))
+
+
+def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convection", "diffusion"),
+         split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
+         safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
+         precision: str = "float32") -> Scene:
+    """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
+    with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
+    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit at E = 1 MPa.
+
+    The default remap limiter is superbee: at the flow step's Courant numbers (~1e-3) a less
+    compressive limiter smears the free surface over several cells within a revolution, and
+    the smeared, partly filled cells carry stress like a dense bed (a load-bearing halo that
+    lifts the bed off the wall and stops it from rolling)."""
+    _sizes(dx, 12, diameter=diameter)
+    r = 0.5 * diameter + 2 * dx
+    grid = Grid.box([-r, -r], [r, r], dx)
+    wall = MovingBody(Complement(Circle((0.0, 0.0), 0.5 * diameter)), RigidMotion((0.0, 0.0)),
+                      moves_shape=False)
+    flow = GranularMechanics(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
+                        hourglass=hourglass)
+    bed = DrumBed(RollingDrum(diameter), split, level=True)
+    return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0.12,
+                    dx: float = 2e-3, dt: float | None = None, material: str = "mohr_coulomb",
+                    safety: float = 0.5, damping: float = 0.0, scheme: Scheme | None = None,
+                    precision: str = "float32") -> Scene:
+    """Granular column collapse (2D): a column ``width`` x ``height`` [m] against the left wall
+    (a symmetry plane, free slip) of a box ``length`` [m] long, released at rest with its
+    at-rest stress onto a floor with Coulomb friction ``params.mu``; it spreads and comes to
+    rest as a deposit (``jaxgran.bed.surface_height``, ``run_out``)."""
+    _sizes(dx, 4, width=width, height=height, length=length)
+    require(length > width, "length", length, f"length > width = {width:g} m")
+    top = 1.25 * height
+    grid = Grid.box([0.0, -2 * dx], [length, top], dx)
+    floor = MovingBody(Box((-1.0, -1.0), (length + 1.0, 0.0)), RigidMotion((0.0, 0.0)),
+                       spin_with_rpm=False, moves_shape=False)
+    flow = GranularMechanics(bodies=(floor,), gravity=(0.0, -9.81), material=material, safety=safety,
+                        damping=damping)
+    initial = Region(Box((-1.0, 0.0), (width, height)), split_axis=1, split_at=0.5 * height)
+    return Scene("column_collapse", grid, flow, initial, ("mechanics", "convection"),
+                 dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx: float = 2e-3,
+         dt: float | None = None, damping: float = 2e-3, material: str = "mohr_coulomb",
+         safety: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """A 2D silo (slot) ``width`` x ``height`` [m] between two rigid walls with Coulomb friction
+    ``params.mu``, on a floor of the same friction, filled at once to ``fill_height`` [m] with
+    stress-free material that settles under gravity; ``damping`` (dynamic relaxation) brings
+    it to rest. The walls' contact forces (``Trajectory.mechanics.force``) give the wall normal and
+    shear stresses to compare with Janssen's solution."""
+    _sizes(dx, 8, width=width, height=height)
+    require(is_number(fill_height) and 0 < fill_height <= height, "fill_height", fill_height,
+            f"0 < fill_height <= height = {height:g} m")
+    pad = 2 * dx
+    grid = Grid.box([-pad, -pad], [width + pad, height], dx)
+    still = RigidMotion((0.5 * width, 0.0))
+    walls = tuple(MovingBody(Box(lo, hi), still, spin_with_rpm=False, moves_shape=False) for lo, hi in (
+        ((-1.0, -1.0), (0.0, height + 1.0)),
+        ((width, -1.0), (width + 1.0, height + 1.0)),
+        ((-1.0, -1.0), (width + 1.0, 0.0)),
+    ))
+    flow = GranularMechanics(bodies=walls, gravity=(0.0, -9.81), material=material, safety=safety,
+                        damping=damping, geostatic=False)
+    initial = Region(Box((0.0, 0.0), (width, fill_height)), split_axis=1, split_at=0.5 * fill_height)
+    return Scene("silo", grid, flow, initial, ("mechanics", "convection"), dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness: float = 0.01,
+                    gap: float = 0.004, dx: float = 2e-3, dt: float | None = None,
+                    material: str = "mohr_coulomb", safety: float = 0.5, scheme: Scheme | None = None,
+                    precision: str = "float32") -> Scene:
+    """Top view (2D, gravity along the shaft, out of the plane) of a cylindrical vessel of
+    ``diameter`` [m], full of material, stirred by two flat opposed blades of thickness
+    ``blade_thickness`` [m] on a shaft of diameter ``shaft`` [m], turning counter-clockwise
+    at ``params.rpm``; ``gap`` [m] between the blade tips and the wall. Wall and blades have
+    Coulomb friction ``params.mu``. The material starts stress-free; the blades compress it
+    as they start."""
+    _sizes(dx, 2, diameter=diameter, blade_thickness=blade_thickness)
+    require(is_number(shaft) and 0 < shaft < diameter / 2, "shaft", shaft,
+            f"0 < shaft < diameter / 2 = {diameter / 2:g} m")
+    require(is_number(gap) and 0 <= gap < diameter / 2 - shaft / 2, "gap", gap,
+            "0 <= gap < (diameter - shaft) / 2 [m]")
+    R = 0.5 * diameter
+    r = R + 2 * dx
+    grid = Grid.box([-r, -r], [r, r], dx)
+    centre = RigidMotion((0.0, 0.0))
+    wall = MovingBody(Complement(Circle((0.0, 0.0), R)), centre, spin_with_rpm=False, moves_shape=False)
+    half = (R - gap, 0.5 * blade_thickness)
+    blades = RoundedBox((0.0, 0.0), half, 0.5 * blade_thickness)
+    rotor_shape = Union((Circle((0.0, 0.0), 0.5 * shaft), blades))
+    rotor = MovingBody(rotor_shape, centre)
+    flow = GranularMechanics(bodies=(wall, rotor), gravity=(0.0, 0.0), material=material, safety=safety,
+                        geostatic=False)
+    region = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape)))
+    initial = Region(region, split_axis=0, split_at=0.0)
+    return Scene("two_blade_mixer", grid, flow, initial, ("mechanics", "convection"),
+                 dt or _flow_dt(dx, safety),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)

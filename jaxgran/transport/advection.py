@@ -1,0 +1,126 @@
+"""Convection (the Eulerian remap) of the material volume fraction and the concentrations.
+
+Conservative flux form, directionally split with alternating sweep order. Each sweep uses the
+one-step limited upwind flux of Sweby (1984): the face value is the upwind cell value plus
+``(1 - |Cr|) / 2`` times a limited slope, which is second order in space and time away from
+extrema and total-variation diminishing for ``|Cr| <= 1``.
+
+The concentrations ride on the volume fraction: the species volume ``evf * c`` moves with the
+same volume flux as ``evf``, times a limited face value of ``c``, so ``c`` obeys a local maximum
+principle (no over- or undershoot, no clipping) and both totals are conserved to round-off.
+With ``dilatation=True`` each sweep adds the term of Weymouth & Yue (2010, eq. 12), with the
+cell indicator ``evf > 1/2`` frozen over the step, which cancels over the sweeps of a discretely
+divergence-free flow and keeps full cells exactly full.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..core import stencils
+from ..core.substeps import n_substeps, substep
+
+
+def limited_slope(d_up, d_down, limiter: str):
+    """Limited slope from the upwind-side and downwind-side differences (Sweby 1984 region).
+
+    ``limiter`` is one of ``upwind`` (zero slope), ``minmod``, ``vanleer``, ``superbee``.
+    """
+    same = d_up * d_down > 0
+    if limiter == "upwind":
+        return jnp.zeros_like(d_up)
+    if limiter == "minmod":
+        return jnp.where(same, jnp.sign(d_up) * jnp.minimum(jnp.abs(d_up), jnp.abs(d_down)), 0.0)
+    if limiter == "vanleer":
+        s = d_up + d_down
+        return jnp.where(same, 2.0 * d_up * d_down / jnp.where(same, s, 1.0), 0.0)
+    if limiter == "superbee":
+        a, b = jnp.abs(d_up), jnp.abs(d_down)
+        mag = jnp.maximum(jnp.minimum(2 * a, b), jnp.minimum(a, 2 * b))
+        return jnp.where(same, jnp.sign(d_up) * mag, 0.0)
+    raise ValueError(f"unknown limiter {limiter!r}")
+
+
+def face_values(q, courant, grid, axis: int, limiter: str):
+    """Limited upwind value of cell field ``q`` on every face normal to ``axis``.
+
+    Args:
+        q: cell field, optionally with leading batch axes.
+        courant: signed Courant number ``u dt / dx`` on the faces (face shape).
+    """
+    left2, left, right, right2 = stencils.face_neighbours(q, grid, axis, width=2)
+    pos = courant >= 0
+    up = jnp.where(pos, left, right)
+    down = jnp.where(pos, right, left)
+    upup = jnp.where(pos, left2, right2)
+    slope = limited_slope(up - upup, down - up, limiter)
+    return up + 0.5 * (1.0 - jnp.abs(courant)) * slope
+
+
+def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool,
+          field_limiter: str | None = None):
+    """One directional remap sweep of ``evf`` and ``conc`` by face Courant numbers ``courant``.
+
+    ``conc`` may hold any per-material cell fields along its leading axis (concentrations,
+    stress components, plastic strain): each rides on the material volume. ``full`` (evf > 1/2)
+    and ``conc0`` are the indicator and fields frozen at the start of the step for the
+    dilatation term. ``field_limiter`` (default ``limiter``) limits the fields' face values.
+    Returns the new (evf, conc, volume flux).
+    """
+    vol_flux = courant * face_values(evf, courant, grid, axis, limiter)
+    spec_flux = vol_flux * face_values(conc, courant, grid, axis, field_limiter or limiter)
+    evf_new = evf - stencils.divergence(vol_flux, grid, axis)
+    spec_new = evf * conc - stencils.divergence(spec_flux, grid, axis)
+    if dilatation:
+        dil = full * stencils.divergence(courant, grid, axis)
+        evf_new = evf_new + dil
+        spec_new = spec_new + dil * conc0
+    tiny = 1e3 * jnp.finfo(evf.dtype).eps
+    return evf_new, stencils.ratio_or_keep(spec_new, evf_new, conc, tiny), vol_flux
+
+
+def convection_dt(kin, grid, cfl: float):
+    """Largest stable sub-step [s] of the split remap: every sweep's ``|u| dt / dx <= cfl``."""
+    u_max = jnp.max(jnp.stack([jnp.max(jnp.abs(u)) for u in kin.face_vel]))
+    return cfl * grid.dx / u_max
+
+
+@jax.named_call
+def convection(evf, conc, kin, grid, dt, parity, *, limiter: str, cfl: float, dilatation: bool,
+               max_substeps: int):
+    """Remap ``evf`` and ``conc`` over ``dt`` [s] by the face velocities of ``kin``.
+
+    Sub-steps keep every sweep's Courant number below ``cfl``; sweep order alternates with the
+    sub-step index plus ``parity`` (an int, e.g. the step counter). Faces of walls and of solid
+    cells carry no flux. Returns (evf, conc, substep_ratio).
+    """
+    dtype = evf.dtype
+    vel = [
+        u.astype(dtype) * stencils.open_faces(kin.solid, grid, a, dtype)
+        for a, u in enumerate(kin.face_vel)
+    ]
+    n, ratio = n_substeps(dt, convection_dt(kin, grid, cfl), max_substeps)
+    axes = tuple(range(grid.dim))
+
+    def update(carry, k, h):
+        e, c = carry
+        full = (e > 0.5).astype(dtype)
+        c0 = c
+        courants = [u * (h / grid.dx) for u in vel]
+
+        def run(order):
+            def go(ec):
+                e_, c_ = ec
+                for a in order:
+                    e_, c_, _ = sweep(e_, c_, courants[a], full, c0, grid, a, limiter, dilatation)
+                return e_, c_
+            return go
+
+        forward = (k + parity) % 2 == 0
+        if grid.dim == 1:
+            return run(axes)((e, c))
+        return jax.lax.cond(forward, run(axes), run(axes[::-1]), (e, c))
+
+    evf, conc = substep(update, (evf, conc), dt, n, max_substeps)
+    return evf, conc, ratio
