@@ -86,9 +86,9 @@ def test_unstable_run_exits_3(tmp_path, capsys, monkeypatch):
     """A diffusion operator that turns NaN after t = 0.75 s: exit 3, the good saves kept."""
     good = step._OPERATORS["diffusion"]
 
-    def poisoned(scene, state, params, kin, dt):
-        evf, conc, ratio = good(scene, state, params, kin, dt)
-        return evf, jnp.where(state.t > 0.75, jnp.nan, conc), ratio
+    def poisoned(scene, state, material, params, kin, dt):
+        conc, ratio = good(scene, state, material, params, kin, dt)
+        return jnp.where(state.t > 0.75, jnp.nan, conc), ratio
 
     monkeypatch.setitem(step._OPERATORS, "diffusion", poisoned)
     # a scene no other test runs: the poisoned step stays in the jit cache under its scene
@@ -168,7 +168,7 @@ def _saves(path) -> int:
     """Complete saves in a run file another process is writing (0 while unreadable)."""
     try:
         with h5py.File(path, "r", locking=False) as f:
-            return min(f[name].shape[0] for name in io.SERIES)
+            return min(f[name].shape[0] for name in io.hdf5.SERIES)
     except (OSError, KeyError, RuntimeError, ValueError):
         return 0
 

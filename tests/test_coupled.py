@@ -76,7 +76,7 @@ def test_flow_inputs_refused_before_compile():
         jg.scenes.prescribed_drum(effects=("mechanics", "convection"))
     with pytest.raises(jg.ParameterError, match="material"):
         GranularMechanics(material="clay")
-    with pytest.raises(jg.ParameterError, match=r"dt <= .* flow step"):  # E = 1e7 needs a shorter step
+    with pytest.raises(jg.ParameterError, match=r"dt <= .* mechanics step"):  # E = 1e7 needs a shorter step
         jg.simulate(scene, jg.Params(E=1e7), 10 * scene.dt, 10 * scene.dt, progress=False)
 
 

@@ -103,7 +103,7 @@ def _deep(depth: int) -> str:
     (_attrs(scene="[1, 2]"), "attribute 'scene' is not a JSON object"),
     (_attrs(scene=_deep(100000)), "attribute 'scene' is JSON nested too deeply"),
     (lambda f: f.attrs.__delitem__("params"), "missing root attribute 'params'"),
-    (lambda f: [f[name].resize(0, axis=0) for name in io.SERIES], "no saves"),
+    (lambda f: [f[name].resize(0, axis=0) for name in io.hdf5.SERIES], "no saves"),
     (lambda f: f["fields/evf"].resize(10**9, axis=0), "more than the file holds"),  # 1.9 TB declared
 ])
 def test_damaged_run_files(run_file, tmp_path, damage, message):

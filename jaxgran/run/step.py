@@ -18,16 +18,16 @@ from ..transport.diffusion import diffusion, diffusion_dt, diffusivity, percolat
 TRANSPORT = ("diffusion", "percolation", "cahn_hilliard")  # operators on the concentrations
 
 
-def _diffusion(scene, material, conc, params, kin, dt):
+def _diffusion(scene, state, material, params, kin, dt):
     s = scene.scheme
     D = diffusivity(kin.gamma_dot, params.chi, params.d_p)
-    return diffusion(material, conc, kin, scene.grid, dt, D, safety=s.diffusion_safety,
+    return diffusion(material, state.conc, kin, scene.grid, dt, D, safety=s.diffusion_safety,
                      max_substeps=s.max_substeps)
 
 
-def _percolation(scene, material, conc, params, kin, dt):
+def _percolation(scene, state, material, params, kin, dt):
     s = scene.scheme
-    return percolation(material, conc, kin, scene.grid, dt, params.l_seg, up_axis=scene.up_axis,
+    return percolation(material, state.conc, kin, scene.grid, dt, params.l_seg, up_axis=scene.up_axis,
                        safety=s.diffusion_safety, max_substeps=s.max_substeps)
 
 
@@ -36,10 +36,10 @@ def _ch_coefficients(params, kin):
     return B, params.zeta * params.d_p**2
 
 
-def _cahn_hilliard(scene, material, conc, params, kin, dt):
+def _cahn_hilliard(scene, state, material, params, kin, dt):
     s = scene.scheme
     B, kappa = _ch_coefficients(params, kin)
-    return cahn_hilliard(material, conc, kin, scene.grid, dt, B, kappa, params.theta,
+    return cahn_hilliard(material, state.conc, kin, scene.grid, dt, B, kappa, params.theta,
                          safety=s.ch_safety, max_substeps=s.max_substeps)
 
 
@@ -101,8 +101,8 @@ def compose(scene):
             if effect == "convection":
                 state, ratio = motion.advect(state, params, kin, grid, frac * dt, scene.scheme)
             else:
-                conc, ratio = _OPERATORS[effect](scene, motion.material_fraction(state), state.conc,
-                                                 params, kin, frac * dt)
+                conc, ratio = _OPERATORS[effect](scene, state, motion.material_fraction(state), params,
+                                                 kin, frac * dt)
                 state = dataclasses.replace(state, conc=conc)
             worst = jnp.maximum(worst, ratio.astype(worst.dtype))
         t = (state.t + dt).astype(state.t.dtype)
