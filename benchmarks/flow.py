@@ -7,7 +7,7 @@ It prints figures and asserts nothing about them. It reports:
 
 1. cell-updates per second of the flow step (``compose`` of ``("mechanics", "convection")``: the
    Lagrangian phase with body contact, then the remap) on the B1 drum
-   (``jaxgran.scenes.drum``, D = 70 mm) at dx = 3.5, 2 and 1 mm, and on a 3D box of 16^3 and
+   (``jaxgran.setup.scenes.drum``, D = 70 mm) at dx = 3.5, 2 and 1 mm, and on a 3D box of 16^3 and
    32^3 cells (``--quick``: 3.5 and 2 mm, 16^3), in float32 and float64. A cell update is one
    cell of the whole grid (the drum's wall cells too) advanced by one step. The box
    (:func:`box_scene`) is periodic along x and y with stick walls at floor and lid, no bodies,
@@ -38,7 +38,7 @@ through unchanged (the nodal mass, face weights, diffusivity) out of the time lo
 Precision: ``jax_enable_x64`` is switched on at the start (float64 runs). Each float32 case is
 set up, compiled and run with x64 switched off for its duration (``jax.enable_x64(False)``): with
 x64 on, the float32 flow step promotes eps_p (hence the remapped stress and concentrations) to
-float64 (the NumPy float64 constant ``np.sqrt(2 / 3)`` in ``jaxgran.material``'s plastic
+float64 (the NumPy float64 constant ``np.sqrt(2 / 3)`` in ``jaxgran.mechanics.material``'s plastic
 return), and the time loop refuses the changed carry. Every case checks that its carry keeps
 its dtypes and stays finite.
 

@@ -10,7 +10,7 @@ saves. For 1e3, 1e4 and 1e5 steps (``--quick``: 1e3, 1e4) it times
 - ``jvp``: forward mode, ``jax.jvp`` in chi (one tangent);
 - ``grad``: reverse mode through ``jaxgran.simulate_pure``, whose save interval is
   ``jax.checkpoint``-ed (the carry of each save is kept; an interval is recomputed backwards);
-- ``grad_no_checkpoint``: reverse mode through the same scan of ``jaxgran.step.compose`` steps
+- ``grad_no_checkpoint``: reverse mode through the same scan of ``jaxgran.run.step.compose`` steps
   built here without ``jax.checkpoint`` (every step's residuals are kept).
 
 Each case runs in a fresh subprocess, so its peak resident memory (``ru_maxrss``) is its own;
@@ -23,7 +23,7 @@ The scene's ``max_substeps`` is 2 (what convection needs here). A cap of 16 (the
 costs the primal nothing (skipped sub-steps are a ``lax.cond``), but reverse mode pays for
 every capped sub-step: the ``cap16`` cases show it at 1e3 steps.
 
-The sweep part compares ``jaxgran.sweep`` over 16 and 64 chi values (one vmapped call) with a
+The sweep part compares ``jaxgran.fit.sweep`` over 16 and 64 chi values (one vmapped call) with a
 Python loop of one jitted run per value, for caps 2 and 16 (under ``vmap`` every run pays the
 full cap), 100 steps each: runs per second. The last line printed is one JSON object.
 """

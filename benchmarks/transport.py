@@ -4,8 +4,8 @@
 
 For each grid (256^2, 512^2, 1024^2, 128^3; ``--quick``: the two smallest) and each precision
 (float32, float64) it times many steps in one jitted ``lax.fori_loop`` of the three operators
-``jaxgran.transport.percolation``, ``jaxgran.transport.diffusion`` and
-``jaxgran.remap.convection``, applied once each per step (the Lie step ``compose`` builds for
+``jaxgran.transport.diffusion.percolation``, ``jaxgran.transport.diffusion`` and
+``jaxgran.transport.advection.convection``, applied once each per step (the Lie step ``compose`` builds for
 these effects), and reports:
 
 - cell-updates per second: one cell advanced by one full step (all three operators);
@@ -14,7 +14,7 @@ these effects), and reports:
 - the compile time, and the sub-steps each operator took over the timed steps (from the ratio
   needed / cap the operators return; each must take exactly one).
 
-A breakdown at one size times ``jaxgran.step.compose(scene)`` steps of each effect alone and of
+A breakdown at one size times ``jaxgran.run.step.compose(scene)`` steps of each effect alone and of
 all three, relative to a diffusion-only step, in interleaved rounds; the full run adds Strang
 splitting (the scheme's default) and a sub-step cap of 1 (what the skipped sub-steps cost).
 
@@ -126,7 +126,7 @@ def transport_step(grid, scheme):
     """One Lie step of the three operators, in the order ``compose`` would apply ``EFFECTS``.
 
     Carries, per operator, the largest sub-step ratio (needed / cap) seen so far, so the sub-steps
-    are measured on every timed step. Same calls as ``jaxgran.step.compose`` with Lie splitting
+    are measured on every timed step. Same calls as ``jaxgran.run.step.compose`` with Lie splitting
     (the breakdown times that too); the sweep parity is the step index.
     """
     cap = scheme.max_substeps

@@ -7,7 +7,7 @@ colours split at x = 0 after one steady revolution). The continuum M is sampled 
 multiples of 5 mm, bins at least 25 % full, sigma about the global red fraction P, unweighted
 over the bins, M = 1 - sigma / sigma(t0). The drum is the C1 one (D = 0.07 m, fill 40 %,
 15 rpm, 29 deg, layer 9.5 mm, d_p = 2 mm, effects diffusion + convection); chi is fitted by
-jaxgran.calibrate (forward mode, Adam with step 0.2 in the unconstrained variable, chi bounded
+jaxgran.fit.calibrate (forward mode, Adam with step 0.2 in the unconstrained variable, chi bounded
 to (0, 1) through a sigmoid, start 0.1).
 
 Reported per mesh: fitted chi, RMSE of M(t) against the DEM, iterations, wall time; the

@@ -3,7 +3,7 @@
 Shows: a drum (D = 0.07 m, dx = 5 mm, fill 40 %, 30 rpm, stiffness-scaled E = 1e5 Pa) spun up
 from rest through 2000 flow steps, during which the bed turns past its angle of repose and
 fails; the surface angle at the saves (the ``"surface_angle"`` calibration target) generated
-with phi = 25 deg is fitted with ``jaxgran.calibrate`` (forward mode) from phi = 20 deg. Reports
+with phi = 25 deg is fitted with ``jaxgran.fit.calibrate`` (forward mode) from phi = 20 deg. Reports
 the fitted phi, its error, the iterations and wall time, and the loss history; then checks
 the loss gradient against a central finite difference.
 

@@ -129,7 +129,7 @@ def dem_mixing_index(traj, h: float = 5e-3, min_fill: float = 0.25):
     """M(t) sampled as the DEM post-processing of ``shared/dem/drum40`` does, as a traceable
     JAX function of the run (so it can be a calibration target): the red fraction on square
     bins of side ``h`` [m] (edges on multiples of ``h``, bins at least ``min_fill`` full, by
-    :func:`jaxgran.metrics.coarse_grain`), sigma about the global red fraction P of the first
+    :func:`jaxgran.analysis.metrics.coarse_grain`), sigma about the global red fraction P of the first
     save, unweighted over the occupied bins, and M = 1 - sigma / sigma(t0)."""
     c, evf = traj.conc[:, 0], traj.evf
     c_bin, occupied = jg.metrics.coarse_grain(c, evf, traj.scene.grid, h, min_fill)

@@ -158,7 +158,7 @@ def _bench(args) -> dict:
             if not args.builtin
             else "built-in timing",
         )
-        return {"source": "jaxgran.bench", "quick": args.quick, **timing(args.quick)}
+        return {"source": "jaxgran.run.bench", "quick": args.quick, **timing(args.quick)}
     _log(args, f"running {script}" + (" --quick" if args.quick else ""))
     cmd = [sys.executable, os.fspath(script)] + (["--quick"] if args.quick else [])
     start = time.perf_counter()

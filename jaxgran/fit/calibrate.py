@@ -2,8 +2,8 @@
 
 The loss is ``sum_k weight_k mean_i (y_k(t_i) - values_ki)^2`` over the targets, with the
 simulated curve ``y_k`` of :func:`jaxgran.simulate_pure` interpolated linearly at the
-target's times (see :mod:`jaxgran.targets`). Fitted parameters are optimised in an
-unconstrained space (:mod:`jaxgran.bounds`: log for positive parameters, a sigmoid onto
+target's times (see :mod:`jaxgran.fit.targets`). Fitted parameters are optimised in an
+unconstrained space (:mod:`jaxgran.fit.bounds`: log for positive parameters, a sigmoid onto
 ``(lo, hi)`` where bounds are given). Gradients come from forward mode (one tangent per fitted
 parameter, batched with ``vmap``: cheapest for a handful of scalars, no memory growth) or
 reverse mode (``jax.grad`` through the driver's per-save-interval checkpoints).
@@ -230,7 +230,7 @@ def calibrate(
             Adam, step 0.05, about 5 % of a log-parametrised value per step).
         steps: total number of optimiser steps (a resumed calibration counts its earlier ones).
         bounds: name -> ``(lo, hi)`` (either may be None) overriding
-            :data:`jaxgran.bounds.DEFAULT_BOUNDS` (log for positive parameters, sigmoid for
+            :data:`jaxgran.fit.bounds.DEFAULT_BOUNDS` (log for positive parameters, sigmoid for
             fill (0, 1) and repose (0, 90) [deg]); the start must lie strictly inside.
         mode: ``"forward"``, ``"reverse"`` or ``"auto"`` (forward up to 4 fitted parameters).
         history: a ``.json`` (or ``.h5``) file written after every step; if it exists and

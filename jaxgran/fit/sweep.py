@@ -2,7 +2,7 @@
 sharded over the available devices.
 
 Cost under ``vmap``: each operator sub-steps under the static cap ``scene.scheme.max_substeps``
-with ``lax.cond`` (:mod:`jaxgran.substeps`), and a batched ``cond`` becomes a select that runs
+with ``lax.cond`` (:mod:`jaxgran.core.substeps`), and a batched ``cond`` becomes a select that runs
 both branches, so every member of a batch pays the full cap of sub-steps of every operator in
 every step, whatever its own stability limit asks for. Give a sweep's scene a cap just above
 what its stiffest combination needs (the sweep refuses a combination that needs more).
@@ -31,7 +31,7 @@ MEMORY_BUDGET = 2**30  # bytes of saved fields a default batch may hold (all dev
 
 
 def mixing_index_curve(traj):
-    """The default sweep output: M(t) at every save (:func:`jaxgran.metrics.mixing_index`)."""
+    """The default sweep output: M(t) at every save (:func:`jaxgran.analysis.metrics.mixing_index`)."""
     return metrics.mixing_index(traj)
 
 

@@ -196,8 +196,8 @@ class SavedScene:
 @dataclass(frozen=True, eq=False)
 class SavedRun:
     """A run file read back, usable where a :class:`jaxgran.Trajectory` is read (``t``,
-    ``evf``, ``conc``, ``scene.grid``): :mod:`jaxgran.metrics`, :mod:`jaxgran.plot`,
-    :mod:`jaxgran.export`.
+    ``evf``, ``conc``, ``scene.grid``): :mod:`jaxgran.analysis.metrics`, :mod:`jaxgran.io.plot`,
+    :mod:`jaxgran.io.export`.
 
     Attributes:
         t: save times [s] ``(n_saves,)``; step: step counters ``(n_saves,)``;
@@ -399,7 +399,7 @@ def load(path, *, as_trajectory: bool = False):
     ``shape``, ``dx``, ``origin``, ``periodic``), ``scene`` and ``params`` (dicts from the JSON
     attributes), ``attrs``, ``solid`` (or ``None``), ``kinematics`` (dict) and ``mechanics`` (the
     computed mechanics' series, or ``None``); with
-    ``as_trajectory=True``, a :class:`SavedRun` that :mod:`jaxgran.metrics` reads like a
+    ``as_trajectory=True``, a :class:`SavedRun` that :mod:`jaxgran.analysis.metrics` reads like a
     Trajectory.
 
     Raises:

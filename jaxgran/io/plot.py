@@ -139,7 +139,7 @@ def run_figures(folder, traj, stem: str = "run") -> dict:
     Per species: concentration maps at four saves (2D, 3D at the mid z-slice) or profiles at
     five (1D grids, and layers fewer than 8 cells across, averaged across them),
     ``<stem>_snapshots[_c<k>].png``; and the mixing index M(t) and segregation index
-    I(t) of :mod:`jaxgran.metrics`, ``<stem>_indices[_c<k>].png``. Returns name -> path.
+    I(t) of :mod:`jaxgran.analysis.metrics`, ``<stem>_indices[_c<k>].png``. Returns name -> path.
     """
     from ..analysis import metrics
 

@@ -2,7 +2,7 @@
 after a Lagrangian step (Benson 1992, Comput. Methods Appl. Mech. Eng. 99, 235-394).
 
 Cell fields (evf and, riding on the material volume, the concentrations, stress components and
-plastic strain) are remapped by :func:`jaxgran.remap.sweep` with the face velocities averaged
+plastic strain) are remapped by :func:`jaxgran.transport.advection.sweep` with the face velocities averaged
 from the nodes. Nodal momentum is remapped on the dual grid: the mass flux through the dual face
 of a node (at a cell centre) is the average of the element mass fluxes around it, which makes
 the remapped nodal mass equal the lumped mass of the remapped cells exactly; momentum moves

@@ -39,7 +39,7 @@ class GranularMechanics(Motion):
     """Motion computed by the Eulerian elastoplastic solver.
 
     Args:
-        bodies: rigid bodies (:class:`jaxgran.bodies.MovingBody`) in contact with the material
+        bodies: rigid bodies (:class:`jaxgran.geometry.rigid.MovingBody`) in contact with the material
             with Coulomb friction ``Params.mu``.
         gravity: acceleration [m/s^2], one entry per grid axis.
         material: ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"elastic"``.

@@ -8,7 +8,7 @@ its cell), adds a viscous hourglass force for the zero-energy modes of one-point
 (Flanagan & Belytschko 1981) and gravity, and advances the nodal velocities explicitly. The
 Eulerian remap of the fields and contact with rigid bodies come on top of this phase.
 
-Stresses are stored per cell in the component form of :mod:`jaxgran.material` (tension
+Stresses are stored per cell in the component form of :mod:`jaxgran.mechanics.material` (tension
 positive, Pa): (xx, yy, zz, xy) in plane strain, where zz evolves with zero strain rate, or
 (xx, yy, zz, xy, xz, yz) in 3D. The constitutive law is a static choice: ``"elastic"``,
 ``"mohr_coulomb"`` or ``"drucker_prager"``.

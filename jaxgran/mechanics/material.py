@@ -3,7 +3,7 @@ Drucker-Prager matched to it in plane strain: the stress update of the Lagrangia
 
 Conventions: tension positive, stresses [Pa]; symmetric tensors stored component-last as
 (xx, yy, zz, xy) in plane strain (zz kept as a state component) or (xx, yy, zz, xy, xz, yz) in 3D,
-shears as tensor (not engineering) components; see ``jaxgran.principal``. Every function
+shears as tensor (not engineering) components; see ``jaxgran.mechanics.principal``. Every function
 broadcasts over leading cell axes and is jit/grad/vmap-safe; material constants are traced
 (scalars or per-cell arrays); only ``yield_surface`` is static. Angles phi, psi in degrees.
 

@@ -1,7 +1,7 @@
 """Scene files (TOML): a built-in scene factory and its arguments, the Params, the run plan and
 optional scheme settings, parsed and validated without compiling anything.
 
-    [scene]                        # a factory of jaxgran.scenes and its arguments
+    [scene]                        # a factory of jaxgran.setup.scenes and its arguments
     factory = "prescribed_drum"
     dx = 1.5e-3                    # cell size [m]
     [params]                       # jaxgran.Params fields
@@ -13,7 +13,7 @@ optional scheme settings, parsed and validated without compiling anything.
     limiter = "minmod"
 
 Every key, its type and unit is listed in the tables below (``docs/guide.md`` shows them). An
-unknown key is refused with the nearest valid name (:class:`~jaxgran.errors.UnknownKeyError`), a
+unknown key is refused with the nearest valid name (:class:`~jaxgran.core.errors.UnknownKeyError`), a
 value of the wrong type with the type and unit expected, a value out of range by the scene,
 Params or Scheme validation, with the key named. The files shipped with the package live in
 ``jaxgran/setup/scene_files/`` (:func:`shipped`; the repository's ``scenes/`` links to them).
@@ -307,7 +307,7 @@ def load_scene_file(path, overrides: Mapping | Iterable[str] | None = None):
         overrides: ``{"params.chi": 0.2, ...}`` or ``["params.chi=0.2", ...]`` (as ``--set``),
             applied over the file.
     Returns:
-        ``(scene, params, run)``: a :class:`jaxgran.scenes.Scene`, a :class:`jaxgran.Params` and
+        ``(scene, params, run)``: a :class:`jaxgran.setup.scenes.Scene`, a :class:`jaxgran.Params` and
         a :class:`RunSpec`.
     Raises:
         UnknownKeyError: a key the file's table does not have (with the nearest valid name).

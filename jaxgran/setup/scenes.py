@@ -220,7 +220,7 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
     """Granular column collapse (2D): a column ``width`` x ``height`` [m] against the left wall
     (a symmetry plane, free slip) of a box ``length`` [m] long, released at rest with its
     at-rest stress onto a floor with Coulomb friction ``params.mu``; it spreads and comes to
-    rest as a deposit (``jaxgran.bed.surface_height``, ``run_out``)."""
+    rest as a deposit (``jaxgran.analysis.bed.surface_height``, ``run_out``)."""
     _sizes(dx, 4, width=width, height=height, length=length)
     require(length > width, "length", length, f"length > width = {width:g} m")
     top = 1.25 * height
