@@ -136,13 +136,14 @@ def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
     time, field "vel" and the node; the good saves stay in the file."""
     from jaxgran.mechanics import granular
 
-    good = granular.GranularMechanics.lagrangian
+    good = granular.GranularMechanics.advance
 
-    def runaway(self, flow, evf, params, grid, t, dt):
-        new, kin = good(self, flow, evf, params, grid, t, dt)
-        return dataclasses.replace(new, vel=jax.numpy.where(t > 0.006, 30.0, new.vel)), kin
+    def runaway(self, state, params, kin, grid, dt):
+        new, kin = good(self, state, params, kin, grid, dt)
+        vel = jax.numpy.where(state.t > 0.006, 30.0, new.mechanics.vel)
+        return dataclasses.replace(new, mechanics=dataclasses.replace(new.mechanics, vel=vel)), kin
 
-    monkeypatch.setattr(granular.GranularMechanics, "lagrangian", runaway)
+    monkeypatch.setattr(granular.GranularMechanics, "advance", runaway)
     scene = jg.scenes.column_collapse(width=0.02, height=0.02, length=0.05, dx=5e-3, dt=1.9e-5,
                                       precision="float64")
     out = str(tmp_path / "bad.h5")

@@ -79,9 +79,9 @@ def test_blow_up_stops_with_step_time_field(tmp_path, monkeypatch):
     field, and the HDF5 file keeps every good save."""
     good = step._OPERATORS["diffusion"]
 
-    def poisoned(scene, state, params, kin, dt):
-        evf, conc, ratio = good(scene, state, params, kin, dt)
-        return evf, jnp.where(state.t > 0.3, jnp.nan, conc), ratio
+    def poisoned(scene, state, material, params, kin, dt):
+        conc, ratio = good(scene, state, material, params, kin, dt)
+        return jnp.where(state.t > 0.3, jnp.nan, conc), ratio
 
     monkeypatch.setitem(step._OPERATORS, "diffusion", poisoned)
     out = str(tmp_path / "bad.h5")
