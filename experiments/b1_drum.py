@@ -29,7 +29,6 @@ from common import PRECISION, dem_csv, dem_mixing_index, log, shared_dir, start
 import jaxgran as jg
 from jaxgran import bed
 from jaxgran.mechanics.lagrangian import stable_dt
-from jaxgran.run.driver import _chunk, plan, setup
 
 X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
 DEM_ANGLE, DEM_LAYER, DEM_USURF = 29.0, 0.00987, 0.185
@@ -124,11 +123,8 @@ def coupled_mixing(exp, dx, chi, E):
     red = np.clip(0.5 - x / scene.grid.dx, 0.0, 1.0)
     state = dataclasses.replace(state, conc=jnp.asarray(red[None], state.conc.dtype))
     revs = 0.5 if exp.quick else 3
-    n_saves, steps, dt = plan(scene, 4.0 * revs, 0.2)
-    kin, _ = setup(scene, params)
-    final, (t, evf, conc, _, _) = _chunk(scene, state, params, kin, n_saves, steps, dt)
-    cat = lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)])  # noqa: E731
-    traj = jg.Trajectory(cat(state.t, t) - spin_up, cat(state.evf, evf), cat(state.conc, conc), final, scene)
+    run = jg.simulate(scene, params, 4.0 * revs, 0.2, initial_state=state, progress=False)
+    traj = dataclasses.replace(run, t=run.t - spin_up)  # time since colouring
     return traj, np.asarray(dem_mixing_index(traj))
 
 

@@ -29,6 +29,26 @@ def test_host_loop_equals_pure_run():
     assert int(host.final.step) == 100
 
 
+def test_continuing_from_a_state_equals_one_run():
+    """simulate(initial_state=...) picks up where a run stopped: times, step counts and fields
+    of 0.5 s + 0.5 s equal those of one 1 s run (same compiled step); a foreign state is refused."""
+    scene = _scene()
+    whole = jg.simulate(scene, PARAMS, 1.0, 0.1, progress=False)
+    first = jg.simulate(scene, PARAMS, 0.5, 0.1, progress=False)
+    second = jg.simulate(scene, PARAMS, 0.5, 0.1, progress=False, initial_state=first.final)
+    np.testing.assert_allclose(second.t, whole.t[5:], rtol=1e-14)
+    np.testing.assert_allclose(second.conc, whole.conc[5:], atol=1e-13)
+    assert int(second.final.step) == int(whole.final.step) == 100
+    pure = jg.simulate_pure(scene, PARAMS, 0.5, 0.1, initial_state=first.final)
+    np.testing.assert_allclose(pure.conc, second.conc, atol=1e-13)
+    other = jg.scenes.prescribed_drum(dx=5e-3, effects=("diffusion", "convection"), precision="float64")
+    foreign = jg.simulate(other, PARAMS, 0.1, 0.1, progress=False).final
+    with pytest.raises(jg.ParameterError, match="initial_state"):
+        jg.simulate(scene, PARAMS, 0.5, 0.1, progress=False, initial_state=foreign)
+    with pytest.raises(jg.ParameterError, match="resume"):
+        jg.simulate(scene, PARAMS, 0.5, 0.1, progress=False, initial_state=first.final, resume=True)
+
+
 def test_plan_fits_whole_steps():
     from jaxgran.run.driver import plan
 

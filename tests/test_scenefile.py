@@ -24,6 +24,15 @@ def test_every_builtin_scene_is_shipped_and_parses():
         assert (ROOT / "scenes" / f"{name}.toml").read_bytes() == path.read_bytes()
 
 
+def test_the_former_effect_name_flow_is_read_as_mechanics(tmp_path):
+    text = sf.shipped()["drum"].read_text()
+    assert '"mechanics"' in text
+    (tmp_path / "old.toml").write_text(text.replace('"mechanics"', '"flow"'))
+    with pytest.warns(FutureWarning, match="'flow' is now called 'mechanics'"):
+        scene, _, _ = sf.load_scene_file(tmp_path / "old.toml")
+    assert scene.effects[0] == "mechanics"
+
+
 def test_file_values_reach_the_scene():
     scene, params, run = sf.load_scene_file("prescribed_drum")
     assert scene.grid.dx == 1.5e-3 and scene.effects == ("diffusion", "convection")
