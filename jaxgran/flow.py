@@ -11,7 +11,7 @@ Eulerian remap of the fields and contact with rigid bodies come on top of this p
 Stresses are stored per cell in the component form of :mod:`jaxgran.material` (tension
 positive, Pa): (xx, yy, zz, xy) in plane strain, where zz evolves with zero strain rate, or
 (xx, yy, zz, xy, xz, yz) in 3D. The constitutive law is a static choice: ``"elastic"``,
-``"mohr_coulomb"`` or ``"drucker_prager"``.
+``"mohr_coulomb"``, ``"drucker_prager"`` or ``"mu_i"`` (rate-dependent friction).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from . import material as mat
 from .grid import Grid
 from .principal import to_tensor
 
-MATERIALS = ("elastic",) + mat.SURFACES
+MATERIALS = ("elastic",) + mat.SURFACES + (mat.MU_I,)
 
 
 class FlowState(eqx.Module):
@@ -172,6 +172,8 @@ def constitutive(stress, L, dt, params, material: str):
 
     Returns (stress [Pa], equivalent plastic strain increment [-], plastic shear rate
     gamma_dot = sqrt(2 e_p : e_p) [1/s]); the plastic parts are zero for ``"elastic"``.
+    ``"mu_i"`` uses E, nu, mu_s, mu_2, I_0, d_p and rho_s (``jaxgran.material.mu_i_update``);
+    its shear rate is the one that solves the return.
     """
     D, W = mat.rate_and_spin(L)
     if material == "elastic":
@@ -179,6 +181,12 @@ def constitutive(stress, L, dt, params, material: str):
         new = mat.elastic_trial(mat.jaumann_rotation(stress, W, dt), D * dt, K, G)
         zero = jnp.zeros(stress.shape[:-1], stress.dtype)
         return new, zero, zero
+    if material == mat.MU_I:
+        res = mat.mu_i_update(
+            stress, D, W, dt, params.E, params.nu, params.mu_s, params.mu_2, params.I_0, params.d_p,
+            params.rho_s,
+        )
+        return res.stress, res.deps_eq, res.gamma_dot_p
     sigma_t = params.sigma_t if material == "mohr_coulomb" else None  # Drucker-Prager: its apex
     res = mat.stress_update(
         stress, D, W, dt, params.E, params.nu, params.phi, params.psi, params.cohesion, sigma_t,
@@ -206,10 +214,11 @@ def lagrangian_step(
 
     Args:
         evf: material volume fraction per cell [-]; params: :class:`jaxgran.Params` (E, nu,
-            rho and, for plastic materials, phi, psi, cohesion).
+            rho and, for plastic materials, phi, psi, cohesion; for ``"mu_i"`` mu_s, mu_2, I_0,
+            d_p, rho_s).
         gravity: acceleration vector [m/s^2], length dim.
         fixed: boolean ``(*node_shape, dim)``: velocity components held at zero (walls).
-        material: ``"elastic"``, ``"mohr_coulomb"`` or ``"drucker_prager"`` (static).
+        material: ``"elastic"``, ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"mu_i"`` (static).
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
         mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).

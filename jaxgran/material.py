@@ -16,6 +16,23 @@ ch. 8): every candidate -- main plane, the two edges s1 = s2 and s2 = s3, the cu
 line where it meets the main plane, the cut-off edge and the three corners -- is computed; the valid
 one has non-negative multipliers and lies on its own facet (equivalently, the plastic strain
 increment lies in the cone of the active flow directions: Clausen's boundary-plane tests).
+
+mu(I), rate-dependent friction (``mu_i_update``; Jop, Forterre & Pouliquen 2006, Nature 441, 727,
+eqs. 1-2; GDR MiDi 2004): p = -tr(sigma) / 3 (compression positive), tau = sqrt(J2) = |dev sigma| /
+sqrt2, inertial number I = gamma_dot d / sqrt(p / rho_s) (rho_s: grain density, d: grain diameter)
+and mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I). The update is the elasto-viscoplastic one of
+Dunatunga & Kamrin (2015, J. Fluid Mech. 779, 483, sec. 3), from the elastic trial (p, tau_tr, s_tr):
+- tau_tr <= mu_s p: elastic, unchanged (zero stress included);
+- else p <= 0: disconnected, stress-free -- the apex of the cohesionless cone, as the Mohr-Coulomb
+  return with c = 0 gives (no tension cut-off, no cohesion: Params.cohesion, sigma_t unused);
+- else a radial, deviatoric (non-dilatant, p kept) return s = (tau / tau_tr) s_tr with
+  tau = tau_tr - G dt gamma_dot_p = p mu(I(gamma_dot_p)). With c0 = I_0 sqrt(p / rho_s) / d (the
+  shear rate at I = I_0) and the excess S = tau_tr - mu_s p > 0 this is the quadratic
+      gamma^2 + b gamma - k = 0,  b = c0 + ((mu_2 - mu_s) p - S) / (G dt),  k = S c0 / (G dt) >= 0,
+  whose one non-negative root is taken without cancellation: (-b + sqrt(b^2 + 4k)) / 2 for b < 0,
+  2k / (b + sqrt(b^2 + 4k)) for b >= 0. It lies in [max(0, tau_tr - mu_2 p), S] / (G dt); tau is
+  then evaluated as p mu(I) (no cancellation where almost all of tau_tr relaxes). mu_2 = mu_s gives
+  the rate-independent cone tau = mu_s p: Drucker-Prager with psi = 0, c = 0, sin(phi) = mu_s.
 """
 
 from __future__ import annotations
@@ -33,6 +50,7 @@ from .principal import to_tensor as _to_tensor
 from .principal import trace as _trace
 
 SURFACES = ("mohr_coulomb", "drucker_prager")
+MU_I = "mu_i"  # the rate-dependent law of ``mu_i_update`` (not a yield surface of ``return_mapping``)
 # return regions (``Plastic.region``); 7-9 coincide with the apex when sigma_t is the apex value
 ELASTIC, PLANE, EDGE_COMPRESSION, EDGE_EXTENSION, TENSION, PLANE_TENSION, TENSION_EDGE = range(7)
 CORNER_COMPRESSION, CORNER_EXTENSION, APEX = 7, 8, 9
@@ -53,6 +71,23 @@ class Plastic(eqx.Module):
     deps_p: jnp.ndarray
     deps_eq: jnp.ndarray
     region: jnp.ndarray
+
+
+class ViscoPlastic(eqx.Module):
+    """Result of the mu(I) update (``mu_i_return``): the fields of :class:`Plastic` (region
+    ``ELASTIC``, ``PLANE`` for the cone or ``APEX`` for a stress-free, disconnected cell) plus the
+    plastic shear rate.
+
+    Attributes:
+        gamma_dot_p: plastic shear rate [1/s] that solves the return, sqrt(2 e_p : e_p) / dt with
+            e_p = dev(deps_p) (tau_tr / (G dt) in a disconnected cell, 0 where elastic).
+    """
+
+    stress: jnp.ndarray
+    deps_p: jnp.ndarray
+    deps_eq: jnp.ndarray
+    region: jnp.ndarray
+    gamma_dot_p: jnp.ndarray
 
 
 def elastic_moduli(E, nu):
@@ -185,6 +220,82 @@ def shear_rate(deps_p, dt):
     """Plastic shear rate gamma_dot = sqrt(2 e_p : e_p) / dt [1/s], e_p = dev(deps_p)."""
     e = deviator(deps_p)
     return safe_sqrt(2.0 * ddot(e, e), jnp.finfo(e.dtype).tiny) / dt
+
+
+def inertial_number(gamma_dot, p, d_p, rho_s):
+    """I = gamma_dot d_p / sqrt(p / rho_s) [-] for gamma_dot [1/s], pressure p [Pa] (compression
+    positive), grain diameter d_p [m] and grain density rho_s [kg/m^3]; +inf where p <= 0."""
+    ok = p > 0
+    return jnp.where(ok, gamma_dot * d_p * jnp.sqrt(rho_s / jnp.where(ok, p, 1.0)), jnp.inf)
+
+
+def friction_mu_i(I, mu_s, mu_2, I_0):
+    """mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I) [-], written I / (I + I_0) so that I = 0 gives
+    mu_s and I = inf gives mu_2 (Jop, Forterre & Pouliquen 2006, eq. 2)."""
+    finite = jnp.isfinite(I)
+    frac = jnp.where(finite, I / (jnp.where(finite, I, 0.0) + I_0), 1.0)
+    return mu_s + (mu_2 - mu_s) * frac
+
+
+def mu_i_return(stress, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s) -> ViscoPlastic:
+    """Elasto-viscoplastic mu(I) return of a trial stress (closed form, one step; see the module
+    docstring and Dunatunga & Kamrin 2015, sec. 3).
+
+    Args:
+        stress: elastic trial stress [Pa], stored form (tension positive).
+        K, G: bulk and shear moduli [Pa]; dt: time step [s].
+        mu_s, mu_2: static and limiting friction coefficients [-], 0 <= mu_s <= mu_2.
+        I_0: inertial-number scale [-] > 0; d_p: grain diameter [m]; rho_s: grain density [kg/m^3].
+    All but ``stress`` may be scalars or per-cell arrays (traced).
+    """
+    args = (K, G, dt, mu_s, mu_2, I_0, d_p, rho_s)
+    dtype = jnp.result_type(stress, *args, float)
+    stress = jnp.asarray(stress, dtype)
+    n = n_components(stress)
+    batch = jnp.broadcast_shapes(stress.shape[:-1], *(jnp.shape(a) for a in args))
+    stress = jnp.broadcast_to(stress, batch + (n,))
+    K, G, dt, mu_s, mu_2, I_0, d_p, rho_s = (jnp.broadcast_to(jnp.asarray(a, dtype), batch) for a in args)
+    eps, tiny = jnp.finfo(dtype).eps, jnp.finfo(dtype).tiny
+    p, s = -_trace(stress) / 3.0, deviator(stress)
+    floor = (64 * eps * jnp.max(jnp.abs(stress), -1)) ** 2 + tiny  # round-off of J2, as in _drucker_prager
+    tau_tr = safe_sqrt(0.5 * ddot(s, s), floor)
+    # zero stress is elastic (unchanged, as in return_mapping); p <= 0 otherwise is disconnected
+    elastic = (p >= 0.0) & (tau_tr <= mu_s * p)
+    connected = p > 0.0
+    plastic = connected & ~elastic
+    # every quantity below is finite for any input (each where picks among finite values only)
+    pc = jnp.where(connected, p, 0.0)
+    a = G * dt  # [Pa s]
+    c0 = I_0 * safe_sqrt(pc / rho_s, tiny) / d_p  # shear rate at I = I_0 [1/s]
+    excess = jnp.where(plastic, tau_tr - mu_s * pc, 0.0)  # >= 0 [Pa]
+    span = (mu_2 - mu_s) * pc  # [Pa]
+    b = c0 + (span - excess) / a  # gamma^2 + b gamma - k = 0 with k >= 0
+    k = excess * c0 / a
+    root = safe_sqrt(b * b + 4.0 * k, tiny)
+    den = b + root
+    small = 2.0 * k / jnp.where(den > tiny, den, 1.0)
+    gamma = jnp.where(b >= 0.0, jnp.where(den > tiny, small, 0.0), 0.5 * (root - b))
+    # tau from mu(I), not tau_tr - a gamma: no cancellation where almost all of tau_tr relaxes
+    rate_sum = gamma + c0
+    frac = jnp.where(rate_sum > tiny, gamma / jnp.where(rate_sum > tiny, rate_sum, 1.0), 1.0)
+    tau = mu_s * pc + span * frac
+    ratio = jnp.where(plastic, tau / jnp.where(plastic, tau_tr, 1.0), 1.0)
+    returned = (-pc)[..., None] * identity(n, dtype) + ratio[..., None] * s
+    new = jnp.where(plastic[..., None], returned, jnp.where(elastic[..., None], stress, 0.0))
+    region = jnp.where(elastic, ELASTIC, jnp.where(plastic, PLANE, APEX)).astype(jnp.int32)
+    deps_p = compliance(stress - new, K, G)
+    deps_eq = math.sqrt(2.0 / 3.0) * safe_sqrt(ddot(deps_p, deps_p), tiny)
+    gamma_dot_p = jnp.where(plastic, gamma, jnp.where(elastic, 0.0, tau_tr / a))
+    return ViscoPlastic(stress=new, deps_p=deps_p, deps_eq=deps_eq, region=region, gamma_dot_p=gamma_dot_p)
+
+
+def mu_i_update(stress, strain_rate, spin, dt, E, nu, mu_s, mu_2, I_0, d_p, rho_s) -> ViscoPlastic:
+    """One mu(I) stress update: Jaumann rotation of the old stress, elastic trial with
+    strain_rate * dt, ``mu_i_return``. strain_rate [1/s] stored form, spin [1/s] (..., d, d),
+    dt [s], E [Pa], nu [-]; the rest as in ``mu_i_return``."""
+    K, G = elastic_moduli(jnp.asarray(E), jnp.asarray(nu))
+    trial = elastic_trial(jaumann_rotation(stress, spin, dt), strain_rate * jnp.asarray(dt)[..., None], K, G)
+    return mu_i_return(trial, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s)
 
 
 def _check_surface(yield_surface, sigma_t=None):

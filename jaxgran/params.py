@@ -32,6 +32,16 @@ class Params(eqx.Module):
         phi: friction angle [deg]; psi: dilation angle [deg] (psi <= phi)
         cohesion: cohesion [Pa]; mu: Coulomb wall friction coefficient [-]
         sigma_t: tension cut-off [Pa]; inf = the Mohr-Coulomb apex c cot(phi)
+    Rate-dependent friction, material ``"mu_i"`` (Jop, Forterre & Pouliquen 2006; see
+    ``jaxgran.material``): mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I), I = gamma_dot d_p /
+    sqrt(p / rho_s); defaults: the glass beads of Jop et al. (tan 20.9 deg, tan 32.76 deg, 0.279):
+        mu_s: static friction coefficient [-], 0 <= mu_s <= mu_2 (mu_2 = mu_s: rate-independent)
+        mu_2: limiting friction coefficient at large I [-]
+        I_0: inertial-number scale [-] > 0
+        rho_s: grain (solid) density [kg/m^3], what I needs; ``rho`` is the bulk density
+            (solid fraction times rho_s) that the flow's mass uses. Default 1500 = the DEM
+            reference grains (shared/dem/drum40), so rho / rho_s = 0.62 (glass: about 2500).
+        d_p (above) is the grain diameter in I too.
     Operation and prescribed kinematics:
         rpm: drum or rotation speed [rev/min]
         fill: filled fraction of the drum cross-section [-]
@@ -53,6 +63,10 @@ class Params(eqx.Module):
     psi: float = 0.0
     cohesion: float = 0.0
     sigma_t: float = float("inf")
+    mu_s: float = 0.382
+    mu_2: float = 0.643
+    I_0: float = 0.279
+    rho_s: float = 1500.0
     mu: float = 0.3
     rpm: float = 15.0
     fill: float = 0.4
@@ -75,6 +89,10 @@ class Params(eqx.Module):
             "psi": (lambda v: v >= 0, "0 <= psi <= phi [deg]"),
             "cohesion": (lambda v: v >= 0, "cohesion >= 0 [Pa]"),
             "sigma_t": (lambda v: v >= 0, "sigma_t >= 0 [Pa] (inf allowed)"),
+            "mu_s": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "mu_2": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
+            "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
             "mu": (lambda v: v >= 0, "mu >= 0 [-]"),
             "rpm": (lambda v: np.isfinite(v), "finite rpm [rev/min]"),
             "fill": (lambda v: (v > 0) & (v < 1), "0 < fill < 1 [-]"),
@@ -95,6 +113,16 @@ class Params(eqx.Module):
             except ValueError:  # shapes that do not broadcast
                 below = False
             require(below, "psi", self.psi, f"psi <= phi = {self.phi} [deg], of shapes that broadcast")
+        if _is_concrete(self.mu_s) and _is_concrete(self.mu_2):
+            try:
+                ordered = bool(np.all(np.asarray(self.mu_s) <= np.asarray(self.mu_2)))
+            except ValueError:  # shapes that do not broadcast
+                ordered = False
+            # blame the one moved from its default (the field the user set); mu_2 if both moved
+            name = "mu_s" if _is_default(self.mu_2, "mu_2") else "mu_2"
+            other = "mu_2" if name == "mu_s" else "mu_s"
+            require(ordered, name, getattr(self, name),
+                    f"mu_s <= mu_2 (here {other} = {getattr(self, other)}) [-], of shapes that broadcast")
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated like a new Params)."""
@@ -121,6 +149,14 @@ def _reals(value):
     except (TypeError, ValueError):
         return None
     return arr.astype(float) if arr.dtype.kind in "iuf" else None
+
+
+def _is_default(value, name: str) -> bool:
+    default = next(f.default for f in dataclasses.fields(Params) if f.name == name)
+    try:
+        return bool(np.array_equal(np.asarray(value, float), default))
+    except (TypeError, ValueError):
+        return False
 
 
 def _is_concrete(value) -> bool:
