@@ -229,7 +229,7 @@ def inertial_number(gamma_dot, p, d_p, rho_s):
     return jnp.where(ok, gamma_dot * d_p * jnp.sqrt(rho_s / jnp.where(ok, p, 1.0)), jnp.inf)
 
 
-def friction_mu_i(I, mu_s, mu_2, I_0):
+def friction_mu_i(I, mu_s, mu_2, I_0):  # noqa: E741 (the literature's name)
     """mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I) [-], written I / (I + I_0) so that I = 0 gives
     mu_s and I = inf gives mu_2 (Jop, Forterre & Pouliquen 2006, eq. 2)."""
     finite = jnp.isfinite(I)

@@ -121,8 +121,12 @@ class Params(eqx.Module):
             # blame the one moved from its default (the field the user set); mu_2 if both moved
             name = "mu_s" if _is_default(self.mu_2, "mu_2") else "mu_2"
             other = "mu_2" if name == "mu_s" else "mu_s"
-            require(ordered, name, getattr(self, name),
-                    f"mu_s <= mu_2 (here {other} = {getattr(self, other)}) [-], of shapes that broadcast")
+            require(
+                ordered,
+                name,
+                getattr(self, name),
+                f"mu_s <= mu_2 (here {other} = {getattr(self, other)}) [-], of shapes that broadcast",
+            )
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated like a new Params)."""

@@ -21,9 +21,9 @@ D_P, RHO_S = 1e-3, 2500.0
 ret = jax.jit(mat.mu_i_return)
 
 
-def _mu_ref(I, mu_s=MU_S, mu_2=MU_2, I_0=I_0):
+def _mu_ref(inertial, mu_s=MU_S, mu_2=MU_2, I_0=I_0):
     """mu(I), written out independently (Jop et al. 2006, eq. 2)."""
-    return mu_s + (mu_2 - mu_s) / (1.0 + I_0 / I)
+    return mu_s + (mu_2 - mu_s) / (1.0 + I_0 / inertial)
 
 
 def _p_tau(s):
@@ -55,9 +55,9 @@ def test_steady_simple_shear_follows_mu_of_I(dim):
     (The exact steady plastic rate is gamma_dot sqrt(1 - (tau / G)^2), the Jaumann rotation tilting
     the stress; G / p ~ 4e4 here, so that offset is ~1e-10.)"""
     params = jg.Params(E=1e8, nu=0.3, mu_s=MU_S, mu_2=MU_2, I_0=I_0, d_p=D_P, rho_s=RHO_S)
-    I = np.array([1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0])
+    inertial = np.array([1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0])
     p0 = np.array([1e2, 1e3, 1e4])
-    I_, p_ = (a.ravel() for a in np.meshgrid(I, p0))
+    I_, p_ = (a.ravel() for a in np.meshgrid(inertial, p0))
     gd = I_ * np.sqrt(p_ / RHO_S) / D_P
     dt = 1e-4
 
@@ -78,7 +78,7 @@ def test_steady_simple_shear_follows_mu_of_I(dim):
     np.testing.assert_allclose(tau / p, _mu_ref(I_), rtol=1e-6)
     np.testing.assert_allclose(g, gd, rtol=1e-6)  # the plastic rate takes up the imposed one
     worst = np.max(np.abs(tau / p / _mu_ref(I_) - 1))
-    print(f"dim={dim}: max |tau/p / mu(I) - 1| = {worst:.1e} over I = {I.tolist()}, p = {p0.tolist()}")
+    print(f"dim={dim}: max |tau/p / mu(I) - 1| = {worst:.1e} over I = {inertial.tolist()}, p = {p0.tolist()}")
 
 
 @pytest.mark.parametrize("n", [4, 6])
@@ -116,8 +116,9 @@ def test_rate_independent_limit_is_drucker_prager(n):
     K, G = mat.elastic_moduli(1e7, 0.3)
     for I_0_ in (I_0, 1e-6, 1e6):
         out = ret(trial, K, G, 1e-4, MU_S, MU_S, I_0_, D_P, RHO_S)
-        dp = mat.return_mapping(trial, K, G, np.degrees(np.arcsin(MU_S)), 0.0, 0.0,
-                                yield_surface="drucker_prager")
+        dp = mat.return_mapping(
+            trial, K, G, np.degrees(np.arcsin(MU_S)), 0.0, 0.0, yield_surface="drucker_prager"
+        )
         scale = np.abs(trial).max(-1, keepdims=True) + 1e-300
         assert np.all(np.abs(np.asarray(out.stress - dp.stress)) <= 1e-13 * scale)
         assert np.all(np.abs(np.asarray(out.deps_p - dp.deps_p)) <= 1e-13 * scale / G)
@@ -146,21 +147,24 @@ def test_plastic_shear_rate_solves_the_return(n):
     assert np.all(np.asarray(out.region) == mat.PLANE)
     g = np.asarray(out.gamma_dot_p)
     _, tau_tr = _p_tau(trial)
-    I = g * D_P / np.sqrt(p / RHO_S)
-    resid = tau_tr - G * dt * g - p * _mu_ref(I, mu_s, mu_2)
+    i_num = g * D_P / np.sqrt(p / RHO_S)
+    resid = tau_tr - G * dt * g - p * _mu_ref(i_num, mu_s, mu_2)
     assert np.max(np.abs(resid) / tau_tr) < 1e-12
     p_new, tau = _p_tau(out.stress)
     np.testing.assert_allclose(p_new, p, rtol=1e-13)
     # round-off of tau extracted from the stored stress is relative to p (mu_s may be ~0)
-    assert np.all(np.abs(tau - p * _mu_ref(I, mu_s, mu_2)) <= 1e-12 * (tau + p))
+    assert np.all(np.abs(tau - p * _mu_ref(i_num, mu_s, mu_2)) <= 1e-12 * (tau + p))
     assert np.all(tau >= mu_s * p * (1 - 1e-14)) and np.all(tau <= mu_2 * p * (1 + 1e-14))
     dev_tr, dev = np.asarray(deviator(trial)), np.asarray(deviator(out.stress))
-    np.testing.assert_allclose(dev, dev_tr * (tau / tau_tr)[:, None], rtol=1e-12,
-                               atol=1e-13 * np.abs(trial).max())
+    np.testing.assert_allclose(
+        dev, dev_tr * (tau / tau_tr)[:, None], rtol=1e-12, atol=1e-13 * np.abs(trial).max()
+    )
     # from deps_p = C (trial - returned): cancellation, so round-off relative to the stress scale
     assert np.all(np.abs(mat.shear_rate(out.deps_p, dt) - g) <= 1e-12 * (p + tau_tr) / (G * dt))
-    print(f"n={n}: I in [{I.min():.1e}, {I.max():.1e}], max |residual| / tau_tr = "
-          f"{np.max(np.abs(resid) / tau_tr):.1e}")
+    print(
+        f"n={n}: I in [{i_num.min():.1e}, {i_num.max():.1e}], max |residual| / tau_tr = "
+        f"{np.max(np.abs(resid) / tau_tr):.1e}"
+    )
 
 
 def test_helpers_and_disconnected_cells():
@@ -168,8 +172,11 @@ def test_helpers_and_disconnected_cells():
     stress, APEX, rate tau_tr / (G dt)."""
     np.testing.assert_allclose(mat.inertial_number(2.0, 1e3, 1e-3, 2500.0), 2e-3 * np.sqrt(2.5), rtol=1e-14)
     assert float(mat.inertial_number(1.0, 0.0, 1e-3, 2500.0)) == np.inf
-    np.testing.assert_allclose(mat.friction_mu_i(jnp.array([0.0, I_0, jnp.inf]), MU_S, MU_2, I_0),
-                               [MU_S, 0.5 * (MU_S + MU_2), MU_2], rtol=1e-14)
+    np.testing.assert_allclose(
+        mat.friction_mu_i(jnp.array([0.0, I_0, jnp.inf]), MU_S, MU_2, I_0),
+        [MU_S, 0.5 * (MU_S + MU_2), MU_2],
+        rtol=1e-14,
+    )
     K, G = mat.elastic_moduli(1e6, 0.3)
     trial = jnp.array([[1e3, -1e3, 0.0, 5e2], [2e2, 1e2, 3e2, 0.0], [0.0, 0.0, 0.0, 0.0]])
     out = ret(trial, K, G, 1e-4, MU_S, MU_2, I_0, D_P, RHO_S)
@@ -202,7 +209,9 @@ SHEAR = jnp.array([[0.0, 20.0], [0.0, 0.0]])  # gamma_dot = 20 1/s: I ~ 0.03 at 
 def test_gradients_match_finite_differences(start):
     """(e) d(stress after 30 steps) / d(mu_s, mu_2, I_0, d_p, rho_s, E), forward and reverse, equal
     central differences to 1e-6 (relative to the largest component of each column)."""
-    s0 = jnp.array([-1e3, -1e3, -1e3, 0.0]) if start == "hydrostatic" else jnp.array([-1.1e3, -9e2, -1e3, 3e2])
+    s0 = (
+        jnp.array([-1e3, -1e3, -1e3, 0.0]) if start == "hydrostatic" else jnp.array([-1.1e3, -9e2, -1e3, 3e2])
+    )
     f = jax.jit(lambda v: _sheared(v, SHEAR, s0))
     rev = jax.jit(jax.jacrev(lambda v: _sheared(v, SHEAR, s0)))(jnp.asarray(BASE))
     fwd = jax.jit(jax.jacfwd(lambda v: _sheared(v, SHEAR, s0)))(jnp.asarray(BASE))
@@ -271,8 +280,17 @@ def test_jit_vmap_over_parameters_match_a_loop():
     # per-cell material constants broadcast over cells
     trial, _ = _trials(rng, 6, 4, rng.uniform(0.2, 3.0, 6))
     K, G = mat.elastic_moduli(1e7, 0.3)
-    cells = ret(trial.reshape(2, 3, 4), K, G, 1e-4, mu_s[:6].reshape(2, 3), mu_2[:6].reshape(2, 3),
-                i0[:6].reshape(2, 3), D_P, RHO_S)
+    cells = ret(
+        trial.reshape(2, 3, 4),
+        K,
+        G,
+        1e-4,
+        mu_s[:6].reshape(2, 3),
+        mu_2[:6].reshape(2, 3),
+        i0[:6].reshape(2, 3),
+        D_P,
+        RHO_S,
+    )
     for k in range(6):
         one = ret(trial[k], K, G, 1e-4, mu_s[k], mu_2[k], i0[k], D_P, RHO_S)
         np.testing.assert_allclose(cells.stress.reshape(6, 4)[k], one.stress, rtol=1e-13, atol=1e-10)
@@ -290,11 +308,14 @@ def test_lagrangian_step_accepts_mu_i():
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        s, g = flow.lagrangian_step(s, evf, grid, dt, params, (0.0, -9.81), jnp.asarray(fixed),
-                                    material="mu_i", damping=0.02)
+        s, g = flow.lagrangian_step(
+            s, evf, grid, dt, params, (0.0, -9.81), jnp.asarray(fixed), material="mu_i", damping=0.02
+        )
         return s, g
 
-    s, g = jax.jit(lambda s: jax.lax.scan(body, s, None, length=200))(flow.FlowState.at_rest(grid, jnp.float64))
+    s, g = jax.jit(lambda s: jax.lax.scan(body, s, None, length=200))(
+        flow.FlowState.at_rest(grid, jnp.float64)
+    )
     assert all(bool(jnp.all(jnp.isfinite(a))) for a in (s.vel, s.stress, s.eps_p, g))
     assert float(jnp.min(s.stress[..., 1])) < 0  # the column carries its weight
 
@@ -304,16 +325,25 @@ def test_params_fields_defaults_and_validation():
     assert (float(p.mu_s), float(p.mu_2), float(p.I_0), float(p.rho_s)) == (0.382, 0.643, 0.279, 1500.0)
     np.testing.assert_allclose([p.mu_s, p.mu_2], np.tan(np.deg2rad([20.9, 32.76])), atol=5e-4)
     jg.Params(mu_s=0.5, mu_2=0.5)  # the rate-independent limit is allowed
-    for kw, field in [({"mu_s": -0.1}, "mu_s"), ({"mu_2": -0.1}, "mu_2"), ({"I_0": 0.0}, "I_0"),
-                      ({"rho_s": 0.0}, "rho_s"), ({"I_0": float("nan")}, "I_0"),
-                      ({"mu_s": 0.7}, "mu_s"), ({"mu_2": 0.3}, "mu_2"),
-                      ({"mu_s": 0.5, "mu_2": 0.4}, "mu_2"), ({"mu_s": [0.3, 0.7]}, "mu_s"),
-                      ({"mu_s": [0.3, 0.4], "mu_2": [0.5, 0.6, 0.7]}, "mu_2")]:
+    for kw, field in [
+        ({"mu_s": -0.1}, "mu_s"),
+        ({"mu_2": -0.1}, "mu_2"),
+        ({"I_0": 0.0}, "I_0"),
+        ({"rho_s": 0.0}, "rho_s"),
+        ({"I_0": float("nan")}, "I_0"),
+        ({"mu_s": 0.7}, "mu_s"),
+        ({"mu_2": 0.3}, "mu_2"),
+        ({"mu_s": 0.5, "mu_2": 0.4}, "mu_2"),
+        ({"mu_s": [0.3, 0.7]}, "mu_s"),
+        ({"mu_s": [0.3, 0.4], "mu_2": [0.5, 0.6, 0.7]}, "mu_2"),
+    ]:
         with pytest.raises(jg.ParameterError) as e:
             jg.Params(**kw)
-        assert e.value.field == field and f"{field} = " in str(e.value) and "[-]" in e.value.allowed or \
-            "[kg/m^3]" in e.value.allowed, (kw, str(e.value))
-    assert "mu_s <= mu_2" in str(pytest.raises(jg.ParameterError, jg.Params, mu_s=0.7).value)
+        unit = "[kg/m^3]" if field == "rho_s" else "[-]"
+        assert e.value.field == field and f"{field} = " in str(e.value), (kw, str(e.value))
+        assert unit in e.value.allowed and field in e.value.allowed, (kw, str(e.value))
+    with pytest.raises(jg.ParameterError, match="need mu_s <= mu_2 .here mu_2 = 0.643"):
+        jg.Params(mu_s=0.7)
     with pytest.raises(jg.ParameterError, match="mu_2"):
         p.replace(mu_2=0.1)
     names = {f.name for f in dataclasses.fields(jg.Params)}
