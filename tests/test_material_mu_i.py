@@ -351,3 +351,39 @@ def test_params_fields_defaults_and_validation():
     # traced: a vmap over the new fields builds Params from tracers without validation errors
     out = jax.vmap(lambda m: p.replace(mu_2=m).mu_2 * 2)(jnp.array([0.5, 0.6]))
     np.testing.assert_allclose(out, [1.0, 1.2])
+
+
+def test_float32_steady_shear_and_finite_gradients():
+    """float32 (the default precision): steady simple shear on mu(I) to 1e-6, outputs and their
+    jacobians finite at the degenerate states and at p near the smallest normal number."""
+    f32 = jnp.float32
+    params = jax.tree.map(lambda x: jnp.asarray(x, f32), jg.Params(E=1e7, nu=0.3, d_p=D_P, rho_s=RHO_S))
+    inertial = np.array([1e-3, 1e-2, 0.1, 1.0])
+    gd = inertial * np.sqrt(1e3 / RHO_S) / D_P
+
+    def final(gd):
+        L = jnp.zeros((2, 2), f32).at[0, 1].set(gd)
+        step = lambda s, _: (flow.constitutive(s, L, f32(1e-4), params, "mu_i")[0], None)  # noqa: E731
+        return jax.lax.scan(step, jnp.array([-1e3, -1e3, -1e3, 0.0], f32), None, length=400)[0]
+
+    s = jax.jit(jax.vmap(final))(jnp.asarray(gd, f32))
+    assert s.dtype == f32
+    p, tau = _p_tau(np.asarray(s, float))
+    np.testing.assert_allclose(
+        tau / p, _mu_ref(inertial, float(params.mu_s), float(params.mu_2), float(params.I_0)), rtol=1e-6
+    )
+
+    def outputs(s, params, L):
+        return jnp.concatenate([jnp.ravel(x) for x in flow.constitutive(s, L, f32(1e-4), params, "mu_i")])
+
+    tiny = float(jnp.finfo(f32).tiny)
+    cases = list(DEGENERATE.values()) + [
+        ([-tiny] * 3 + [0.0], [[0.0, 20.0], [0.0, 0.0]]),
+        ([-1e-30] * 3 + [0.0], [[0.0, 20.0], [0.0, 0.0]]),
+    ]
+    rev, fwd = jax.jit(jax.jacrev(outputs, (0, 1))), jax.jit(jax.jacfwd(outputs, (0, 1)))
+    for s, L in cases:
+        s, L = jnp.asarray(s, f32), jnp.asarray(L, f32)
+        assert bool(jnp.all(jnp.isfinite(outputs(s, params, L)))), s
+        for jac in (rev, fwd):
+            assert all(bool(jnp.all(jnp.isfinite(a))) for a in jax.tree.leaves(jac(s, params, L))), s
