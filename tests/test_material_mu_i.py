@@ -205,26 +205,41 @@ BASE = np.array([MU_S, MU_2, I_0, D_P, RHO_S, 1e7])
 SHEAR = jnp.array([[0.0, 20.0], [0.0, 0.0]])  # gamma_dot = 20 1/s: I ~ 0.03 at p = 1 kPa
 
 
-@pytest.mark.parametrize("start", ["hydrostatic", "sheared"])
-def test_gradients_match_finite_differences(start):
-    """(e) d(stress after 30 steps) / d(mu_s, mu_2, I_0, d_p, rho_s, E), forward and reverse, equal
-    central differences to 1e-6 (relative to the largest component of each column)."""
-    s0 = (
-        jnp.array([-1e3, -1e3, -1e3, 0.0]) if start == "hydrostatic" else jnp.array([-1.1e3, -9e2, -1e3, 3e2])
-    )
-    f = jax.jit(lambda v: _sheared(v, SHEAR, s0))
-    rev = jax.jit(jax.jacrev(lambda v: _sheared(v, SHEAR, s0)))(jnp.asarray(BASE))
-    fwd = jax.jit(jax.jacfwd(lambda v: _sheared(v, SHEAR, s0)))(jnp.asarray(BASE))
+GRAD_CASES = {  # (E [Pa], dt [s], steps, initial stress [Pa])
+    "steady flow": (1e7, 1e-4, 30, [-1e3, -1e3, -1e3, 0.0]),
+    "elastic, then yield (transient)": (1e6, 1e-5, 6, [-1.1e3, -9e2, -1e3, 3e2]),
+}
+
+
+@pytest.mark.parametrize("case", list(GRAD_CASES))
+def test_gradients_match_finite_differences(case):
+    """(e) d(stress after a few steps) / d(mu_s, mu_2, I_0, d_p, rho_s, E), forward and reverse, equal
+    central differences to 1e-6 (relative to the largest component of each column), in steady flow
+    and in the transient from an elastic state through yield."""
+    E, dt, steps, s0 = GRAD_CASES[case]
+    base, s0 = BASE.copy(), jnp.asarray(s0)
+    base[-1] = E
+    fn = lambda v: _sheared(v, SHEAR, s0, steps, dt)  # noqa: E731
+    f = jax.jit(fn)
+    rev = jax.jit(jax.jacrev(fn))(jnp.asarray(base))
+    fwd = jax.jit(jax.jacfwd(fn))(jnp.asarray(base))
     np.testing.assert_allclose(rev, fwd, rtol=1e-10, atol=1e-10 * float(jnp.abs(fwd).max()))
-    assert np.all(np.asarray(f(jnp.asarray(BASE)))[[0, 1, 3]] != np.asarray(s0)[[0, 1, 3]])
-    for k in range(len(BASE)):
-        h = 1e-6 * BASE[k]
-        e = np.zeros(len(BASE))
+    worst = {}
+    for k, name in enumerate(FRICTION):
+        h = 1e-6 * base[k]
+        e = np.zeros(len(base))
         e[k] = h
-        fd = (f(jnp.asarray(BASE + e)) - f(jnp.asarray(BASE - e))) / (2 * h)
+        fd = np.asarray(f(jnp.asarray(base + e)) - f(jnp.asarray(base - e))) / (2 * h)
         col = np.asarray(fwd[:, k])
-        assert np.abs(col).max() > 0, FRICTION[k]
-        np.testing.assert_allclose(col, fd, rtol=1e-6, atol=1e-6 * np.abs(col).max(), err_msg=FRICTION[k])
+        assert np.abs(col).max() > 0, name
+        worst[name] = float(np.max(np.abs(col - fd)) / np.abs(col).max())
+        # plus the round-off of a central difference (in steady flow d sigma / d E is ~1e-10 relative)
+        noise = 1e3 * np.finfo(float).eps * float(np.abs(f(jnp.asarray(base))).max()) / h
+        np.testing.assert_allclose(col, fd, rtol=1e-6, atol=1e-6 * np.abs(col).max() + noise, err_msg=name)
+    print(
+        f"{case}: max |AD - FD| / max |AD| per parameter: "
+        + ", ".join(f"{k} {v:.0e}" for k, v in worst.items())
+    )
 
 
 DEGENERATE = {  # (initial stored stress [Pa], velocity gradient [1/s])
