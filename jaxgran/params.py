@@ -32,6 +32,12 @@ class Params(eqx.Module):
         phi: friction angle [deg]; psi: dilation angle [deg] (psi <= phi)
         cohesion: cohesion [Pa]; mu: Coulomb wall friction coefficient [-]
         sigma_t: tension cut-off [Pa]; inf = the Mohr-Coulomb apex c cot(phi)
+    Operation and prescribed kinematics:
+        rpm: drum or rotation speed [rev/min]
+        fill: filled fraction of the drum cross-section [-]
+        repose: dynamic angle of repose of the prescribed rolling drum [deg]
+        layer_depth: prescribed flowing-layer depth at the chord centre, delta0 [m]
+        shear_rate: imposed uniform shear rate for shear-cell scenes [1/s]
     Rate-dependent friction, material ``"mu_i"`` (Jop, Forterre & Pouliquen 2006; see
     ``jaxgran.material``): mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I), I = gamma_dot d_p /
     sqrt(p / rho_s); defaults: the glass beads of Jop et al. (tan 20.9 deg, tan 32.76 deg, 0.279):
@@ -42,12 +48,6 @@ class Params(eqx.Module):
             (solid fraction times rho_s) that the flow's mass uses. Default 1500 = the DEM
             reference grains (shared/dem/drum40), so rho / rho_s = 0.62 (glass: about 2500).
         d_p (above) is the grain diameter in I too.
-    Operation and prescribed kinematics:
-        rpm: drum or rotation speed [rev/min]
-        fill: filled fraction of the drum cross-section [-]
-        repose: dynamic angle of repose of the prescribed rolling drum [deg]
-        layer_depth: prescribed flowing-layer depth at the chord centre, delta0 [m]
-        shear_rate: imposed uniform shear rate for shear-cell scenes [1/s]
     """
 
     chi: float = 0.0
@@ -63,16 +63,17 @@ class Params(eqx.Module):
     psi: float = 0.0
     cohesion: float = 0.0
     sigma_t: float = float("inf")
-    mu_s: float = 0.382
-    mu_2: float = 0.643
-    I_0: float = 0.279
-    rho_s: float = 1500.0
     mu: float = 0.3
     rpm: float = 15.0
     fill: float = 0.4
     repose: float = 29.0
     layer_depth: float = 9.5e-3
     shear_rate: float = 1.0
+    # appended, so positional construction and the order of to_dict() stay as before
+    mu_s: float = 0.382
+    mu_2: float = 0.643
+    I_0: float = 0.279
+    rho_s: float = 1500.0
 
     def __check_init__(self):
         checks = {
@@ -89,16 +90,16 @@ class Params(eqx.Module):
             "psi": (lambda v: v >= 0, "0 <= psi <= phi [deg]"),
             "cohesion": (lambda v: v >= 0, "cohesion >= 0 [Pa]"),
             "sigma_t": (lambda v: v >= 0, "sigma_t >= 0 [Pa] (inf allowed)"),
-            "mu_s": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
-            "mu_2": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
-            "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
-            "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
             "mu": (lambda v: v >= 0, "mu >= 0 [-]"),
             "rpm": (lambda v: np.isfinite(v), "finite rpm [rev/min]"),
             "fill": (lambda v: (v > 0) & (v < 1), "0 < fill < 1 [-]"),
             "repose": (lambda v: (v >= 0) & (v < 90), "0 <= repose < 90 [deg]"),
             "layer_depth": (lambda v: v > 0, "layer_depth > 0 [m]"),
             "shear_rate": (lambda v: v >= 0, "shear_rate >= 0 [1/s]"),
+            "mu_s": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "mu_2": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
+            "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
         }
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)
