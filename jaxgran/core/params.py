@@ -38,6 +38,16 @@ class Params(eqx.Module):
         repose: dynamic angle of repose of the prescribed rolling drum [deg]
         layer_depth: prescribed flowing-layer depth at the chord centre, delta0 [m]
         shear_rate: imposed uniform shear rate for shear-cell scenes [1/s]
+    Rate-dependent friction, material ``"mu_i"`` (Jop, Forterre & Pouliquen 2006; see
+    ``jaxgran.material``): mu(I) = mu_s + (mu_2 - mu_s) / (1 + I_0 / I), I = gamma_dot d_p /
+    sqrt(p / rho_s); defaults: the glass beads of Jop et al. (tan 20.9 deg, tan 32.76 deg, 0.279):
+        mu_s: static friction coefficient [-], 0 <= mu_s <= mu_2 (mu_2 = mu_s: rate-independent)
+        mu_2: limiting friction coefficient at large I [-]
+        I_0: inertial-number scale [-] > 0
+        rho_s: grain (solid) density [kg/m^3], what I needs; ``rho`` is the bulk density
+            (solid fraction times rho_s) that the flow's mass uses. Default 1500 = the DEM
+            reference grains (shared/dem/drum40), so rho / rho_s = 0.62 (glass: about 2500).
+        d_p (above) is the grain diameter in I too.
     """
 
     chi: float = 0.0
@@ -59,6 +69,11 @@ class Params(eqx.Module):
     repose: float = 29.0
     layer_depth: float = 9.5e-3
     shear_rate: float = 1.0
+    # appended, so positional construction and the order of to_dict() stay as before
+    mu_s: float = 0.382
+    mu_2: float = 0.643
+    I_0: float = 0.279
+    rho_s: float = 1500.0
 
     def __check_init__(self):
         checks = {
@@ -81,6 +96,10 @@ class Params(eqx.Module):
             "repose": (lambda v: (v >= 0) & (v < 90), "0 <= repose < 90 [deg]"),
             "layer_depth": (lambda v: v > 0, "layer_depth > 0 [m]"),
             "shear_rate": (lambda v: v >= 0, "shear_rate >= 0 [1/s]"),
+            "mu_s": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "mu_2": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
+            "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
+            "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
         }
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)
@@ -95,6 +114,20 @@ class Params(eqx.Module):
             except ValueError:  # shapes that do not broadcast
                 below = False
             require(below, "psi", self.psi, f"psi <= phi = {self.phi} [deg], of shapes that broadcast")
+        if _is_concrete(self.mu_s) and _is_concrete(self.mu_2):
+            try:
+                ordered = bool(np.all(np.asarray(self.mu_s) <= np.asarray(self.mu_2)))
+            except ValueError:  # shapes that do not broadcast
+                ordered = False
+            # blame the one moved from its default (the field the user set); mu_2 if both moved
+            name = "mu_s" if _is_default(self.mu_2, "mu_2") else "mu_2"
+            other = "mu_2" if name == "mu_s" else "mu_s"
+            require(
+                ordered,
+                name,
+                getattr(self, name),
+                f"mu_s <= mu_2 (here {other} = {getattr(self, other)}) [-], of shapes that broadcast",
+            )
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated like a new Params)."""
@@ -121,6 +154,14 @@ def _reals(value):
     except (TypeError, ValueError):
         return None
     return arr.astype(float) if arr.dtype.kind in "iuf" else None
+
+
+def _is_default(value, name: str) -> bool:
+    default = next(f.default for f in dataclasses.fields(Params) if f.name == name)
+    try:
+        return bool(np.array_equal(np.asarray(value, float), default))
+    except (TypeError, ValueError):
+        return False
 
 
 def _is_concrete(value) -> bool:
