@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
-from jaxgran import flow
-from jaxgran import material as mat
-from jaxgran.grid import Grid
-from jaxgran.principal import deviator
+from jaxgran.core.grid import Grid
+from jaxgran.mechanics import lagrangian
+from jaxgran.mechanics import material as mat
+from jaxgran.mechanics.principal import deviator
 
 MU_S, MU_2, I_0 = 0.382, 0.643, 0.279  # Jop, Forterre & Pouliquen (2006), glass beads
 D_P, RHO_S = 1e-3, 2500.0
@@ -50,7 +50,7 @@ def _trials(rng, size, n, ratio):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_steady_simple_shear_follows_mu_of_I(dim):
-    """(a) Simple shear at imposed gamma_dot and pressure p through flow.constitutive: after 400 steps
+    """(a) Simple shear at imposed gamma_dot and pressure p through lagrangian.constitutive: after 400 steps
     tau / p = mu(I), I = gamma_dot d / sqrt(p / rho_s), to 1e-6 for I = 1e-3 .. 1 and p = 1e2 .. 1e4 Pa.
     (The exact steady plastic rate is gamma_dot sqrt(1 - (tau / G)^2), the Jaumann rotation tilting
     the stress; G / p ~ 4e4 here, so that offset is ~1e-10.)"""
@@ -66,7 +66,7 @@ def test_steady_simple_shear_follows_mu_of_I(dim):
         s0 = jnp.zeros(4 if dim == 2 else 6).at[:3].set(-p)
 
         def body(s, _):
-            s, deps_eq, g = flow.constitutive(s, L, dt, params, "mu_i")
+            s, deps_eq, g = lagrangian.constitutive(s, L, dt, params, "mu_i")
             return s, g
 
         s, g = jax.lax.scan(body, s0, None, length=400)
@@ -97,7 +97,7 @@ def test_below_yield_is_purely_elastic(n):
     s0 = jnp.array([-1e4, -1.2e4, -1.1e4, 1e3])
     L = jnp.array([[1e-2, 3e-2], [-1e-2, 0.0]])
     for material in ("elastic", "mu_i"):
-        out = flow.constitutive(s0, L, 1e-4, params, material)
+        out = lagrangian.constitutive(s0, L, 1e-4, params, material)
         if material == "elastic":
             ref = out
     for a, b in zip(out, ref):
@@ -196,7 +196,7 @@ def _sheared(values, L, s0, steps=30, dt=1e-4):
     params = jg.Params(nu=0.3, **dict(zip(FRICTION, values)))
 
     def body(s, _):
-        return flow.constitutive(s, L, dt, params, "mu_i")[0], None
+        return lagrangian.constitutive(s, L, dt, params, "mu_i")[0], None
 
     return jax.lax.scan(body, s0, None, length=steps)[0]
 
@@ -258,7 +258,7 @@ def test_gradients_finite_at_degenerate_states():
     ...) and the old stress are finite at zero stress, zero shear rate, p = 0, tension and yield."""
 
     def outputs(s, params, L):
-        return jnp.concatenate([jnp.ravel(x) for x in flow.constitutive(s, L, 1e-4, params, "mu_i")])
+        return jnp.concatenate([jnp.ravel(x) for x in lagrangian.constitutive(s, L, 1e-4, params, "mu_i")])
 
     params = jax.tree.map(jnp.asarray, jg.Params(E=1e7, sigma_t=1e3))
     rev = jax.jit(jax.jacrev(outputs, (0, 1)))
@@ -314,22 +314,22 @@ def test_jit_vmap_over_parameters_match_a_loop():
 
 def test_lagrangian_step_accepts_mu_i():
     """The material is selected like the others (static string), and a short settling run is finite."""
-    assert "mu_i" in flow.MATERIALS
+    assert "mu_i" in lagrangian.MATERIALS
     grid = Grid((4, 6), 5e-3)
     fixed = np.zeros(grid.node_shape + (2,), bool)
     fixed[0, :, 0] = fixed[-1, :, 0] = fixed[:, 0, :] = True
     params = jg.Params(E=1e5, nu=0.3)
-    dt = float(flow.stable_dt(1e5, 0.3, float(params.rho), grid.dx))
+    dt = float(lagrangian.stable_dt(1e5, 0.3, float(params.rho), grid.dx))
     evf = jnp.ones(grid.shape)
 
     def body(s, _):
-        s, g = flow.lagrangian_step(
+        s, g = lagrangian.lagrangian_step(
             s, evf, grid, dt, params, (0.0, -9.81), jnp.asarray(fixed), material="mu_i", damping=0.02
         )
         return s, g
 
     s, g = jax.jit(lambda s: jax.lax.scan(body, s, None, length=200))(
-        flow.FlowState.at_rest(grid, jnp.float64)
+        lagrangian.FlowState.at_rest(grid, jnp.float64)
     )
     assert all(bool(jnp.all(jnp.isfinite(a))) for a in (s.vel, s.stress, s.eps_p, g))
     assert float(jnp.min(s.stress[..., 1])) < 0  # the column carries its weight
@@ -378,7 +378,7 @@ def test_float32_steady_shear_and_finite_gradients():
 
     def final(gd):
         L = jnp.zeros((2, 2), f32).at[0, 1].set(gd)
-        step = lambda s, _: (flow.constitutive(s, L, f32(1e-4), params, "mu_i")[0], None)  # noqa: E731
+        step = lambda s, _: (lagrangian.constitutive(s, L, f32(1e-4), params, "mu_i")[0], None)  # noqa: E731
         return jax.lax.scan(step, jnp.array([-1e3, -1e3, -1e3, 0.0], f32), None, length=400)[0]
 
     s = jax.jit(jax.vmap(final))(jnp.asarray(gd, f32))
@@ -389,7 +389,7 @@ def test_float32_steady_shear_and_finite_gradients():
     )
 
     def outputs(s, params, L):
-        return jnp.concatenate([jnp.ravel(x) for x in flow.constitutive(s, L, f32(1e-4), params, "mu_i")])
+        return jnp.concatenate([jnp.ravel(x) for x in lagrangian.constitutive(s, L, f32(1e-4), params, "mu_i")])
 
     tiny = float(jnp.finfo(f32).tiny)
     cases = list(DEGENERATE.values()) + [

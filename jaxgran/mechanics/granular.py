@@ -42,7 +42,8 @@ class GranularMechanics(Motion):
         bodies: rigid bodies (:class:`jaxgran.geometry.rigid.MovingBody`) in contact with the material
             with Coulomb friction ``Params.mu``.
         gravity: acceleration [m/s^2], one entry per grid axis.
-        material: ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"elastic"``.
+        material: ``"mohr_coulomb"``, ``"drucker_prager"``, ``"mu_i"`` (rate-dependent friction) or
+            ``"elastic"``.
         walls: the grid's own boundary (non-periodic axes): ``"slip"`` holds the normal
             velocity at zero, ``"stick"`` every component.
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
