@@ -17,6 +17,7 @@ from .flow import stable_dt
 from .granular import GranularFlow
 from .grid import Grid
 from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
+from .params import Params
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 from .scheme import Scheme
 from .step import EFFECTS
@@ -179,19 +180,25 @@ def _sizes(dx, least_cells: int, **lengths) -> None:
     require(cells < 2**31, "dx", dx, "a grid under 2^31 cells")
 
 
-def _flow_dt(dx: float, safety: float, E: float = 1e6, nu: float = 0.3, rho: float = 930.0) -> float:
-    """A flow step [s] 0.9 times the elastic limit for the default material (a stiffer
-    material in the params is refused before the run with the dt it needs)."""
-    return 0.9 * float(stable_dt(E, nu, rho, dx, safety))
+def _flow_dt(dx: float, safety: float, params=None) -> float:
+    """A flow step [s] 0.9 times the elastic limit of ``params`` (E, nu, rho; default
+    :class:`jaxgran.Params()`, E = 1 MPa). The scene is static, so its dt cannot follow params
+    given later: a stiffer material is refused before the run with the dt it needs, a softer
+    one runs with a needlessly short step unless the scene is built with its params."""
+    p = Params() if params is None else params
+    return 0.9 * float(stable_dt(float(p.E), float(p.nu), float(p.rho), dx, safety))
 
 
 def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection", "diffusion"),
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
-         precision: str = "float32") -> Scene:
+         precision: str = "float32", params=None) -> Scene:
     """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
     with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
-    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit at E = 1 MPa.
+    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
+    (:class:`jaxgran.Params`, its E, nu and rho; without it the defaults, E = 1 MPa): pass
+    the Params the run will use, so that dt follows a scaled stiffness (the scene is static;
+    the driver refuses a dt above the limit of the params it is given).
 
     The default remap limiter is superbee: at the flow step's Courant numbers (~1e-3) a less
     compressive limiter smears the free surface over several cells within a revolution, and
@@ -205,7 +212,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("flow", "convection"
     flow = GranularFlow(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
                         hourglass=hourglass)
     bed = DrumBed(RollingDrum(diameter), split, level=True)
-    return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety),
+    return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety, params),
                  _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
 
 

@@ -1,0 +1,92 @@
+"""B1 fidelity probe: the flow solver's drum40 set-up on small grids, one row per (dx, E).
+
+Measures what issue 11 ("flow fidelity") tracks, the way experiments/b1_drum.py measures it:
+the dynamic angle of repose (least-squares surface line over the DEM's x range, mean over the
+last half revolution), the flowing-layer thickness and the top downslope speed (time-averaged
+profile along the surface normal through the axis over the last half revolution), and the bed
+rotation ratio (angular speed of the full cells below y = -18 mm over the drum's; the DEM's
+passive layer turns at 0.97). DEM drum40: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97.
+
+Set-up: D = 0.07 m, 15 rpm, 40 % fill, bulk density 930 kg/m^3, float64, dt = 0.9 of the
+elastic limit at the E of the row (so dt follows E, see scenes.drum).
+
+Run:  PYTHONPATH=. python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3]
+          [--E 1e5 1e6] [--revs 2] [--phi 25] [--mu 0.3] [--stick]
+Prints a table and, last, one JSON line with every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from b1_drum import X_RANGE, bed_rotation_ratio, layer_stats  # noqa: E402  (switches on x64)
+
+import jaxgran as jg  # noqa: E402
+from jaxgran import bed  # noqa: E402
+
+
+def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15.0,
+          stick: bool = False) -> dict:
+    """One drum run of ``revs`` revolutions; the row of the table (SI units)."""
+    import dataclasses
+
+    params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=0.4)
+    scene = jg.scenes.drum(dx=dx, effects=("flow", "convection"), precision="float64", params=params)
+    if stick:
+        flow = dataclasses.replace(scene.flow, bodies=tuple(
+            dataclasses.replace(b, stick=True) for b in scene.flow.bodies))
+        scene = dataclasses.replace(scene, flow=flow)
+    period = 60.0 / rpm
+    t0 = time.perf_counter()
+    traj = jg.simulate(scene, params, revs * period, period / 20, progress=False)
+    wall = time.perf_counter() - t0
+    solid = scene.flow.solid(scene.grid)
+    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, solid))
+    last = np.asarray(traj.t) >= (revs - 0.5) * period - 1e-9
+    angle = float(ang[last].mean())
+    vel, evf, _, _, layer, umax = layer_stats(scene, traj, angle, period)
+    ratio = bed_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
+    m = np.asarray(traj.flow.m)
+    return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
+            "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
+            "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio,
+            "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
+            "evf_max": float(np.asarray(traj.evf).max()), "wall_s": round(wall, 1)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="dx 5 mm, E 1e5 only, 1.5 revolutions")
+    ap.add_argument("--dx", type=float, nargs="+", default=[5e-3], help="cell sizes [m]")
+    ap.add_argument("--E", type=float, nargs="+", default=[1e5, 1e6], help="Young's moduli [Pa]")
+    ap.add_argument("--revs", type=float, default=2.0, help="revolutions per run")
+    ap.add_argument("--phi", type=float, default=25.0, help="friction angle [deg]")
+    ap.add_argument("--mu", type=float, default=0.3, help="wall friction [-]")
+    ap.add_argument("--stick", action="store_true", help="no-slip wall (MovingBody.stick)")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
+    rows = []
+    print(f"{'dx[mm]':>6} {'E[Pa]':>7} {'angle':>6} {'+-':>4} {'layer[mm]':>9} {'u_top':>6} "
+          f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
+    for dx in a.dx:
+        for E in a.E:
+            r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick)
+            rows.append(r)
+            print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
+                  f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
+                  f"{r['wall_s']:7.1f}", flush=True)
+    print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
+                      "stick": a.stick, "revs": a.revs, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
