@@ -147,14 +147,46 @@ def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
 
 def bulk_viscous_stress(L, rho, wave_speed, dx: float, coefficient: float):
     """Linear bulk viscosity, the explicit-dynamics damping of volumetric ringing: an isotropic
-    stress ``b1 rho c dx tr(L)`` [Pa] in stored form (added to the internal force only, never
-    to the material's stress), zero for ``b1 = 0``."""
+    stress ``b1 rho c dx tr(D)`` [Pa] in stored form while the cell is compressed
+    (``tr(D) < 0``), zero in expansion (the standard form, e.g. LS-DYNA / Wilkins: a viscous
+    pressure in expansion would pull a dilating surface layer back together and hold a
+    separating grain layer to the bed); added to the internal force only, never to the
+    material's stress; zero for ``b1 = 0``."""
     d = L.shape[-1]
     tr = jnp.trace(L, axis1=-2, axis2=-1)
-    p = coefficient * rho * wave_speed * dx * tr
+    p = coefficient * rho * wave_speed * dx * jnp.minimum(tr, 0.0)
     n = 4 if d == 2 else 6
     iso = jnp.asarray([1.0, 1.0, 1.0] + [0.0] * (n - 3), L.dtype)
     return p[..., None] * iso
+
+
+def loose_relaxation(m, dt, wave_speed, dx: float, loose_fill: float):
+    """Factor [-] by which a cell's stress relaxes over ``dt`` [s]:
+    ``exp(-dt (1 - m / loose_fill)+ c / dx)``, 1 in cells filled ``m >= loose_fill`` [-].
+
+    Why: the remap carries stress as an intensive field, so material that flows into an
+    empty cell brings the stress of the cell it left, while the stress a layer of thickness
+    ``m dx`` really carries vanishes with ``m``. A thin surface layer holding that stress
+    accelerates its outer nodes with ~2 p / (rho dx) however little it holds (its nodal mass
+    shrinks with it); the free surface boils into a load-bearing halo and the drum bed turns
+    as a blob. Such a loosely filled cell is disconnected (Dunatunga & Kamrin 2015, on cell
+    fill): its stress unloads at the elastic rate ``c / dx`` [1/s] (an unloaded layer sheds
+    its stress within a wave transit time), scaled by how far the cell is below the critical
+    fill. This is a rate, integrated exactly, so the result converges as dt shrinks and a
+    cell at or above the critical fill keeps its stress however long it sits still. (The old
+    rule multiplied the stored stress by ``m / loose_fill`` on every remap: a rate of
+    ``-ln(m / loose_fill) / dt``, so the answer moved with dt, hence with E.)
+
+    Tried and refused (drum, dx = 5 mm, E = 1e5): taking a thin cell's stress out of the
+    internal force only (weight ``evf m / loose_fill``) leaves its stored stress without
+    feedback: it grew to 1e7 Pa and the remap spread it into the bed (blow-up at 4 s); a hard
+    switch (no stress below the critical fill) turns the bed into a gas that fills the drum
+    at m = loose_fill.
+    """
+    if loose_fill <= 0:
+        return jnp.ones_like(m)
+    deficit = jnp.clip(1.0 - m / loose_fill, 0.0, 1.0)
+    return jnp.exp(-dt * deficit * wave_speed / dx)
 
 
 def elastic_wave_speed(E, nu, rho):

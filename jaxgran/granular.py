@@ -22,7 +22,7 @@ import numpy as np
 from . import contact
 from .errors import is_number, require
 from .eulerian import face_velocities, remap_step
-from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt
+from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt, elastic_wave_speed, loose_relaxation
 from .grid import Grid, solid_cells
 from .remap import convection_dt
 from .scheme import LIMITERS
@@ -51,12 +51,16 @@ class GranularFlow:
             velocity (default: the scheme's, which remaps the material fraction).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
             default), which damps the volumetric ringing of the elastic bed.
-        loose_fill: a cell filled less than this [-] keeps only the share ``m / loose_fill``
-            of its remapped stress. Material that the remap carries into an empty cell brings
-            the stress of the cell it left; without this, a thin surface layer pushes its outer
-            nodes with ~2 p / (rho dx) however little material it holds, the free surface
-            boils into a load-bearing halo and the drum bed turns as a blob instead of rolling
-            (B1: the steady angle and the layer depend on E; with 0.5 the rolling is steady).
+        loose_fill: critical fill [-]: a cell filled less than this is disconnected and its
+            stress unloads at the rate ``(1 - m / loose_fill) c / dx`` [1/s]
+            (:func:`jaxgran.flow.loose_relaxation`, a rate, so the same whatever dt). Material
+            that the remap carries into an empty cell brings the stress of the cell it left;
+            kept by a thin surface layer, that stress pushes the layer's outer nodes with
+            ~2 p / (rho dx) however little material it holds, the free surface boils into a
+            load-bearing halo and the drum bed turns as a blob instead of rolling. (It used to
+            rescale the stored stress by ``m / loose_fill`` on every remap: a decay per step,
+            so dependent on dt and E.) Cells filled at least ``loose_fill``, partly or not,
+            keep their stress unchanged while they sit still.
     """
 
     bodies: tuple = ()
@@ -187,8 +191,11 @@ class GranularFlow:
         vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                     limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
-        thin = jnp.clip(m / self.loose_fill, 0.0, 1.0) if self.loose_fill > 0 else (m > 0).astype(m.dtype)
-        stress = thin[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
+        # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
+        # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)
+        c = elastic_wave_speed(params.E, params.nu, params.rho)
+        keep = loose_relaxation(m, dt, c, grid.dx, self.loose_fill) * (m > 0)
+        stress = keep[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
         return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], flow=flow), ratio

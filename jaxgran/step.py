@@ -84,6 +84,26 @@ def stable_substeps(scene, state, params, kin) -> dict:
     return out
 
 
+def advance_time(t, step, dt):
+    """The time [s] after step number ``step`` (int) of length ``dt`` [s] from time ``t`` [s]:
+    ``(step + 1) dt`` when ``t`` is ``step dt`` (to a few ulp of t: a run that started
+    at t = 0 with this dt, resumed or not), else ``t + dt`` (a run started at another time or
+    continued with another dt keeps its offset and adds dt, drifting as before).
+
+    Why: ``t + dt`` rounds once per step, so in float32 the time drifts by ~1e-7 per step
+    relative (6e-4 after 1e5 steps): the bodies' angle and the save times walk away. From
+    the step count it is one rounding, whatever the number of steps. (Recovering the start
+    as ``t - step dt`` does not work: XLA fuses it into a multiply-add, which does not
+    cancel exactly, and the offset drifts again.) The state keeps its ``t`` and ``step`` fields as before."""
+    dtype = jnp.asarray(t).dtype
+    n = jnp.asarray(step).astype(dtype)
+    dt = jnp.asarray(dt, dtype)
+    # a few ulp of t: the product may round either way (XLA may fuse it into a multiply-add)
+    tol = 1e-3 * dt + 8 * jnp.finfo(dtype).eps * jnp.abs(t)
+    on_grid = jnp.abs(t - n * dt) <= tol
+    return jnp.where(on_grid, (n + 1) * dt, t + dt).astype(dtype)
+
+
 def compose(scene):
     """The pure step ``step(state, params, kin, dt) -> state`` of ``scene``.
 
@@ -125,7 +145,7 @@ def compose(scene):
                 evf, conc, ratio = op(scene, state, params, kin, frac * dt)
                 state = dataclasses.replace(state, evf=evf, conc=conc)
             worst = jnp.maximum(worst, ratio.astype(worst.dtype))
-        t = (state.t + dt).astype(state.t.dtype)
-        return dataclasses.replace(state, t=t, step=state.step + 1, substep_ratio=worst)
+        return dataclasses.replace(state, t=advance_time(state.t, state.step, dt), step=state.step + 1,
+                                   substep_ratio=worst)
 
     return step

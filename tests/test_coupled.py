@@ -166,3 +166,63 @@ def test_grad_wrt_rpm_finite_with_a_still_node_on_the_axis():
         return targets.surface_angle(traj)[-1]
 
     assert np.isfinite(float(jax.jit(jax.grad(angle))(15.0)))
+
+
+def test_still_partly_filled_cells_keep_their_stress_over_1000_steps():
+    """A box uniformly filled at m = 0.3 (below loose_fill) under a uniform compressive stress,
+    no gravity, at rest: nothing moves, so after 1000 flow + remap steps the stored stress is
+    what it was (to round-off). The old loose_fill rescaled it by m / 0.5 on every remap,
+    0.6^1000 = 0 here, a decay that depended on the step count, hence on dt and E."""
+    from jaxgran.initial import Uniform
+    from jaxgran.step import compose
+
+    dx = 5e-3
+    grid = jg.Grid((6, 5), dx)
+    flow = GranularFlow(gravity=(0.0, 0.0), walls="slip", geostatic=False)
+    dt = 0.9 * float(stable_dt(1e6, 0.3, 930.0, dx, 0.5))
+    scene = Scene("still_box", grid, flow, Uniform(), ("flow", "convection"), dt, precision="float64")
+    params = jg.Params(phi=25.0)
+    kin = flow.kinematics(params, grid, np.float64)
+    evf = jax.numpy.full(grid.shape, 0.7, np.float64)
+    state = jg.State.create(evf, jax.numpy.full(grid.shape, 0.5, np.float64))
+    fs = flow.initial(params, grid, evf)
+    sigma = jax.numpy.broadcast_to(jax.numpy.asarray([-200.0, -300.0, -250.0, 0.0]), fs.stress.shape)
+    state = dataclasses.replace(state, flow=dataclasses.replace(fs, stress=sigma))
+    step = compose(scene)
+    run = jax.jit(lambda s: jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=1000)[0])
+    out = run(state)
+    assert int(out.step) == 1000
+    np.testing.assert_allclose(np.asarray(out.flow.stress), np.asarray(sigma), rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(out.flow.m), 0.7, rtol=1e-12)
+    assert np.abs(np.asarray(out.flow.vel)).max() < 1e-12
+
+
+def test_time_from_the_step_count_does_not_drift_in_float32():
+    """t after 1e5 float32 steps of dt = 1e-4 s is (step) dt to one rounding, where t += dt
+    drifts by ~1e-4 relative; a run started at t = 1 s keeps its offset (and the old drift)."""
+    import jax.numpy as jnp
+
+    from jaxgran.step import advance_time
+
+    dt = 1e-4
+
+    def run(t, n):
+        def body(c, _):
+            t, k = c
+            return (advance_time(t, k, dt), k + 1), None
+        return jax.lax.scan(body, (jnp.float32(t), jnp.int32(0)), None, length=n)[0][0]
+
+    t = float(jax.jit(run, static_argnums=1)(0.0, 100_000))
+    assert abs(t - 10.0) <= 2e-6
+    naive = float(jax.lax.fori_loop(0, 100_000, lambda i, t: t + jnp.float32(dt), jnp.float32(0.0)))
+    assert abs(naive - 10.0) > 1e-4  # what it replaces
+    # off the step grid (started at t = 1 s) it falls back to t += dt, as before
+    assert abs(float(jax.jit(run, static_argnums=1)(1.0, 10_000)) - 2.0) <= 1e-3
+    # the flow step's remap relaxes a loose cell's stress at a rate: dt in one or ten pieces
+    from jaxgran.flow import loose_relaxation
+
+    m = jnp.asarray([0.1, 0.3, 0.5, 0.9])
+    one = loose_relaxation(m, 1e-4, 10.0, 5e-3, 0.5)
+    ten = loose_relaxation(m, 1e-5, 10.0, 5e-3, 0.5) ** 10
+    np.testing.assert_allclose(np.asarray(one), np.asarray(ten), rtol=1e-6)
+    assert float(one[2]) == 1.0 and float(one[3]) == 1.0
