@@ -34,15 +34,16 @@ from jaxgran import bed  # noqa: E402
 
 
 def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15.0,
-          stick: bool = False) -> dict:
+          stick: bool = False, staircase: bool = False) -> dict:
     """One drum run of ``revs`` revolutions; the row of the table (SI units)."""
     import dataclasses
 
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=0.4)
     scene = jg.scenes.drum(dx=dx, effects=("flow", "convection"), precision="float64", params=params)
+    if staircase:
+        scene = dataclasses.replace(scene, flow=dataclasses.replace(scene.flow, staircase_contact=True))
     if stick:
-        flow = dataclasses.replace(scene.flow, bodies=tuple(
-            dataclasses.replace(b, stick=True) for b in scene.flow.bodies))
+        flow = dataclasses.replace(scene.flow, body_contact="stick")
         scene = dataclasses.replace(scene, flow=flow)
     period = 60.0 / rpm
     t0 = time.perf_counter()
@@ -55,7 +56,7 @@ def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 
     vel, evf, _, _, layer, umax = layer_stats(scene, traj, angle, period)
     ratio = bed_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
     m = np.asarray(traj.flow.m)
-    return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
+    return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick, "staircase_contact": staircase,
             "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
             "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
@@ -70,7 +71,9 @@ def main(argv=None):
     ap.add_argument("--revs", type=float, default=2.0, help="revolutions per run")
     ap.add_argument("--phi", type=float, default=25.0, help="friction angle [deg]")
     ap.add_argument("--mu", type=float, default=0.3, help="wall friction [-]")
-    ap.add_argument("--stick", action="store_true", help="no-slip wall (MovingBody.stick)")
+    ap.add_argument("--stick", action="store_true", help="no-slip wall (GranularFlow.body_contact = 'stick')")
+    ap.add_argument("--staircase", action="store_true",
+                    help="staircase nodes in contact too (GranularFlow.staircase_contact)")
     a = ap.parse_args(argv)
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
@@ -79,13 +82,13 @@ def main(argv=None):
           f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
     for dx in a.dx:
         for E in a.E:
-            r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick)
+            r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
                   f"{r['wall_s']:7.1f}", flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
-                      "stick": a.stick, "revs": a.revs, "rows": rows}))
+                      "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "rows": rows}))
 
 
 if __name__ == "__main__":

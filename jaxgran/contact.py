@@ -27,7 +27,8 @@ def _normals(sdf, x):
     return g / norm
 
 
-def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | None = None):
+def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | None = None,
+                  also=None, stick: bool = False):
     """Enforce no penetration and Coulomb friction ``mu`` [-] against one rigid body.
 
     Args:
@@ -36,13 +37,20 @@ def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | No
             in the current configuration; body_vel: the body's velocity at the nodes, same
             shape as ``vel``.
         band: contact distance [m] (default half a cell).
+        also: boolean ``node_shape``, nodes in contact whatever their distance (the corners
+            of the cells a fixed body's staircase blocks: at a convex step of the staircase a
+            node of the material's boundary lies up to 0.7 dx inside the body's surface and
+            would otherwise never touch it).
+        stick: no-slip (``mu = inf``): a touching node takes the body's tangential velocity,
+            separating or not; the normal part still only loses its approach.
     Returns:
         (velocity, force on the body [N per unit depth in 2D] per node, contact mask).
     """
     band = 0.5 * grid.dx if band is None else band
     x = grid.nodes(vel.dtype)
     n = _normals(sdf, x)
-    touching = (sdf(x) < band)[..., None]
+    touching = sdf(x) < band
+    touching = (touching | also if also is not None else touching)[..., None]
     rel = vel - body_vel
     vn = jnp.sum(rel * n, axis=-1, keepdims=True)
     approaching = touching & (vn < 0)
@@ -51,7 +59,10 @@ def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | No
     vt = jnp.where(vt2 > 0, jnp.sqrt(jnp.where(vt2 > 0, vt2, 1.0)), 0.0)  # safe for AD at vt = 0
     # friction removes at most mu |vn| of the tangential speed (double-where: safe at vt = 0)
     keep = jnp.where(vt > 0, jnp.maximum(0.0, 1.0 - mu * (-vn) / jnp.where(vt > 0, vt, 1.0)), 0.0)
-    new_rel = jnp.where(approaching, rel_t * keep, rel)
+    if stick:
+        new_rel = jnp.where(approaching, 0.0, jnp.where(touching, vn * n, rel))
+    else:
+        new_rel = jnp.where(approaching, rel_t * keep, rel)
     new = body_vel + new_rel
     force_on_body = -mass[..., None] * (new - vel) / dt
     return new, force_on_body, approaching[..., 0]

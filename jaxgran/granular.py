@@ -23,12 +23,13 @@ from . import contact
 from .errors import is_number, require
 from .eulerian import face_velocities, remap_step
 from .flow import MATERIALS, FlowState, lagrangian_step, nodal_mass, stable_dt, elastic_wave_speed, loose_relaxation
-from .grid import Grid, solid_cells
+from .grid import Grid, nodes_touching, solid_cells
 from .remap import convection_dt
 from .scheme import LIMITERS
 from .state import Kinematics
 
 WALLS = ("slip", "stick")
+BODY_CONTACTS = ("coulomb", "stick")
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,12 @@ class GranularFlow:
             rescale the stored stress by ``m / loose_fill`` on every remap: a decay per step,
             so dependent on dt and E.) Cells filled at least ``loose_fill``, partly or not,
             keep their stress unchanged while they sit still.
+        body_contact: ``"coulomb"`` (friction ``Params.mu``) or ``"stick"`` (no slip on the
+            bodies, mu = inf; see :func:`jaxgran.contact.apply_contact`).
+        staircase_contact: the corners of the cells a fixed-shape body blocks are in contact
+            with it wherever they lie (else only nodes within half a cell of its surface).
+            Off by default: on the 5 mm drum it left no full cell below y = -18 mm after 2
+            revolutions (bed ratio undefined) while the angle barely moved (31.3 vs 31.1 deg).
     """
 
     bodies: tuple = ()
@@ -74,6 +81,8 @@ class GranularFlow:
     field_limiter: str | None = None
     bulk_viscosity: float = 0.06
     loose_fill: float = 0.5
+    body_contact: str = "coulomb"
+    staircase_contact: bool = False
     dynamic: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -83,6 +92,8 @@ class GranularFlow:
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
         require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
         require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
+        require(self.body_contact in BODY_CONTACTS, "body_contact", self.body_contact,
+                f"one of {BODY_CONTACTS}")
         require(self.field_limiter is None or self.field_limiter in LIMITERS, "field_limiter",
                 self.field_limiter, f"None or one of {LIMITERS}")
         require(is_number(self.hourglass) and self.hourglass >= 0, "hourglass", self.hourglass,
@@ -170,8 +181,11 @@ class GranularFlow:
         tb = t + 0.5 * dt  # bodies at mid-step, where the new velocity applies
         vel, force, torques = new.vel, jnp.zeros_like(new.vel), []
         for body in self.bodies:
+            also = (nodes_touching(solid_cells(grid, body.sdf))
+                    if self.staircase_contact and not body.moves_shape else None)
             vel, f, _ = contact.apply_contact(vel, mass, grid, lambda y, b=body: b.distance(y, tb, params),
-                                              body.velocity(x, tb, params), params.mu, dt)
+                                              body.velocity(x, tb, params), params.mu, dt, also=also,
+                                              stick=self.body_contact == "stick")
             force = force + f
             axis = body.motion.axis
             torques.append(contact.torque(f, grid, body.motion.center, axis))

@@ -64,3 +64,20 @@ def test_rigid_motion_maps_back_to_body_frame():
     np.testing.assert_allclose([float(p[0]), float(p[1])], [2.0, 0.0], atol=1e-12)
     v = motion.velocity_at((jnp.array(2.0), jnp.array(0.0)), 0.0)
     np.testing.assert_allclose([float(v[0]), float(v[1])], [0.5, np.pi / 2], atol=1e-12)
+
+
+def test_stick_takes_the_body_tangential_velocity_even_when_separating():
+    """No-slip (stick=True): touching nodes lose their tangential slip whether they approach
+    (normal part removed) or separate (normal part kept); far nodes are untouched."""
+    grid = Grid((10, 10), 0.01)
+    wall = _wall(grid)
+    mass = jnp.ones(grid.node_shape)
+    body = jnp.zeros(grid.node_shape + (2,)).at[..., 0].set(0.3)
+    for vy in (-0.2, 0.2):
+        vel = jnp.zeros(grid.node_shape + (2,)).at[..., 0].set(1.0).at[..., 1].set(vy)
+        new, _, _ = apply_contact(vel, mass, grid, wall, body, 0.0, 1e-3, stick=True)
+        near = np.asarray(wall(grid.nodes()) < 0.005)
+        assert near.any()
+        np.testing.assert_allclose(np.asarray(new[..., 0])[near], 0.3, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(new[..., 1])[near], max(vy, 0.0), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(new)[~near], np.asarray(vel)[~near])
