@@ -389,7 +389,8 @@ def test_float32_steady_shear_and_finite_gradients():
     )
 
     def outputs(s, params, L):
-        return jnp.concatenate([jnp.ravel(x) for x in lagrangian.constitutive(s, L, f32(1e-4), params, "mu_i")])
+        out = lagrangian.constitutive(s, L, f32(1e-4), params, "mu_i")
+        return jnp.concatenate([jnp.ravel(x) for x in out])
 
     tiny = float(jnp.finfo(f32).tiny)
     cases = list(DEGENERATE.values()) + [

@@ -22,16 +22,25 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.errors import is_number, require
-from ..core.grid import Grid, solid_cells
+from ..core.grid import Grid, nodes_touching, solid_cells
 from ..core.motion import Motion
 from ..core.scheme import LIMITERS, Scheme
 from ..core.state import Kinematics, State
 from ..transport.advection import convection_dt
 from . import contact
 from .eulerian import face_velocities, remap_step
-from .lagrangian import MATERIALS, MechanicsState, lagrangian_step, nodal_mass, stable_dt
+from .lagrangian import (
+    MATERIALS,
+    MechanicsState,
+    elastic_wave_speed,
+    lagrangian_step,
+    loose_relaxation,
+    nodal_mass,
+    stable_dt,
+)
 
 WALLS = ("slip", "stick")
+BODY_CONTACTS = ("coulomb", "stick")
 
 
 @dataclass(frozen=True)
@@ -55,12 +64,22 @@ class GranularMechanics(Motion):
             velocity (default: the scheme's, which remaps the material fraction).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
             default), which damps the volumetric ringing of the elastic bed.
-        loose_fill: a cell filled less than this [-] keeps only the share ``m / loose_fill``
-            of its remapped stress. Material that the remap carries into an empty cell brings
-            the stress of the cell it left; without this, a thin surface layer pushes its outer
-            nodes with ~2 p / (rho dx) however little material it holds, the free surface
-            boils into a load-bearing halo and the drum bed turns as a blob instead of rolling
-            (B1: the steady angle and the layer depend on E; with 0.5 the rolling is steady).
+        loose_fill: critical fill [-]: a cell filled less than this is disconnected and its
+            stress unloads at the rate ``(1 - m / loose_fill) c / dx`` [1/s]
+            (:func:`jaxgran.mechanics.lagrangian.loose_relaxation`, a rate, so the same whatever dt). Material
+            that the remap carries into an empty cell brings the stress of the cell it left;
+            kept by a thin surface layer, that stress pushes the layer's outer nodes with
+            ~2 p / (rho dx) however little material it holds, the free surface boils into a
+            load-bearing halo and the drum bed turns as a blob instead of rolling. (It used to
+            rescale the stored stress by ``m / loose_fill`` on every remap: a decay per step,
+            so dependent on dt and E.) Cells filled at least ``loose_fill``, partly or not,
+            keep their stress unchanged while they sit still.
+        body_contact: ``"coulomb"`` (friction ``Params.mu``) or ``"stick"`` (no slip on the
+            bodies, mu = inf; see :func:`jaxgran.contact.apply_contact`).
+        staircase_contact: the corners of the cells a fixed-shape body blocks are in contact
+            with it wherever they lie (else only nodes within half a cell of its surface).
+            Off by default: on the 5 mm drum it left no full cell below y = -18 mm after 2
+            revolutions (bed ratio undefined) while the angle barely moved (31.3 vs 31.1 deg).
     """
 
     bodies: tuple = ()
@@ -74,6 +93,8 @@ class GranularMechanics(Motion):
     field_limiter: str | None = None
     bulk_viscosity: float = 0.06
     loose_fill: float = 0.5
+    body_contact: str = "coulomb"
+    staircase_contact: bool = False
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -83,6 +104,8 @@ class GranularMechanics(Motion):
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
         require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
         require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
+        require(self.body_contact in BODY_CONTACTS, "body_contact", self.body_contact,
+                f"one of {BODY_CONTACTS}")
         require(self.field_limiter is None or self.field_limiter in LIMITERS, "field_limiter",
                 self.field_limiter, f"None or one of {LIMITERS}")
         require(is_number(self.hourglass) and self.hourglass >= 0, "hourglass", self.hourglass,
@@ -181,8 +204,11 @@ class GranularMechanics(Motion):
         tb = t + 0.5 * dt  # bodies at mid-step, where the new velocity applies
         vel, force, torques = new.vel, jnp.zeros_like(new.vel), []
         for body in self.bodies:
+            also = (nodes_touching(solid_cells(grid, body.sdf))
+                    if self.staircase_contact and not body.moves_shape else None)
             vel, f, _ = contact.apply_contact(vel, mass, grid, lambda y, b=body: b.distance(y, tb, params),
-                                              body.velocity(x, tb, params), params.mu, dt)
+                                              body.velocity(x, tb, params), params.mu, dt, also=also,
+                                              stick=self.body_contact == "stick")
             force = force + f
             axis = body.motion.axis
             torques.append(contact.torque(f, grid, body.motion.center, axis))
@@ -204,8 +230,11 @@ class GranularMechanics(Motion):
         vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                     limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
-        thin = jnp.clip(m / self.loose_fill, 0.0, 1.0) if self.loose_fill > 0 else (m > 0).astype(m.dtype)
-        stress = thin[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
+        # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
+        # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)
+        c = elastic_wave_speed(params.E, params.nu, params.rho)
+        keep = loose_relaxation(m, dt, c, grid.dx, self.loose_fill) * (m > 0)
+        stress = keep[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
         return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], mechanics=flow), ratio
