@@ -164,7 +164,7 @@ def _bench(args) -> dict:
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     last = ""
-    for line in proc.stdout:
+    for line in proc.stdout or ():
         if not args.quiet:
             sys.stderr.write(line)
         if line.strip():
@@ -234,7 +234,7 @@ def _info(args) -> dict:
         "h5py": h5py.__version__,
         "meshio": meshio.__version__,
         "devices": [str(d) for d in jax.devices()],
-        "x64": bool(jax.config.jax_enable_x64),
+        "x64": bool(jax.config.read("jax_enable_x64")),
         "default_float": str(jax.numpy.zeros(()).dtype),
         "scene_files": {name: os.fspath(p) for name, p in shipped().items()},
     }

@@ -192,7 +192,8 @@ def test_still_partly_filled_cells_keep_their_stress_over_1000_steps():
     sigma = jax.numpy.broadcast_to(jax.numpy.asarray([-200.0, -300.0, -250.0, 0.0]), fs.stress.shape)
     state = dataclasses.replace(state, mechanics=dataclasses.replace(fs, stress=sigma))
     step = compose(scene)
-    run = jax.jit(lambda s: jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=1000)[0])
+    body = lambda s, _: (step(s, params, kin, dt), None)  # noqa: E731
+    run = jax.jit(lambda s: jax.lax.scan(body, s, None, length=1000)[0])
     out = run(state)
     assert int(out.step) == 1000
     np.testing.assert_allclose(np.asarray(out.mechanics.stress), np.asarray(sigma), rtol=1e-10, atol=1e-9)

@@ -94,9 +94,9 @@ def coarse_grain(c, evf, grid, h: float, min_fill: float = 0.25):
     lead = c.shape[: c.ndim - grid.dim]
     ef = jnp.broadcast_to(evf, c.shape).reshape((-1, grid.n_cells)).T  # (cells, lead)
     cf = c.reshape((-1, grid.n_cells)).T
-    ids = jnp.asarray(inverse)
-    vol = jax.ops.segment_sum(ef, ids, n_bins).T.reshape(lead + (n_bins,))
-    spec = jax.ops.segment_sum(ef * cf, ids, n_bins).T.reshape(lead + (n_bins,))
+    bin_ids = jnp.asarray(inverse)
+    vol = jax.ops.segment_sum(ef, bin_ids, n_bins).T.reshape(lead + (n_bins,))
+    spec = jax.ops.segment_sum(ef * cf, bin_ids, n_bins).T.reshape(lead + (n_bins,))
     cells_per_bin = np.bincount(inverse, minlength=n_bins)
     occupied = (vol >= min_fill * cells_per_bin).astype(c.dtype)
     c_bin = spec / jnp.where(vol > 0, vol, 1.0)

@@ -157,9 +157,9 @@ def _reals(value):
 
 
 def _is_default(value, name: str) -> bool:
-    default = next(f.default for f in dataclasses.fields(Params) if f.name == name)
+    default: object = next(f.default for f in dataclasses.fields(Params) if f.name == name)
     try:
-        return bool(np.array_equal(np.asarray(value, float), default))
+        return bool(np.array_equal(np.asarray(value, float), np.asarray(default, float)))
     except (TypeError, ValueError):
         return False
 

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
 
 
 class State(eqx.Module):
@@ -22,12 +25,12 @@ class State(eqx.Module):
             ``"mechanics"`` effect, else None.
     """
 
-    t: jnp.ndarray
-    step: jnp.ndarray
-    evf: jnp.ndarray
-    conc: jnp.ndarray
-    substep_ratio: jnp.ndarray
-    mechanics: object = None
+    t: Float[Array, ""]
+    step: Int[Array, ""]
+    evf: Float[Array, "*grid"]
+    conc: Float[Array, " n_species *grid"]  # a leading space: a shape, not a forward reference
+    substep_ratio: Float[Array, ""]
+    mechanics: Any = None  # a jaxgran.mechanics.lagrangian.MechanicsState (a higher layer)
 
     @classmethod
     def create(cls, evf, conc, t=0.0, mechanics=None) -> State:
@@ -55,6 +58,6 @@ class Kinematics(eqx.Module):
         solid: cells inside rigid bodies (boolean, ``grid.shape``); no flux crosses their faces.
     """
 
-    face_vel: tuple
-    gamma_dot: jnp.ndarray
-    solid: jnp.ndarray
+    face_vel: tuple[Float[Array, "*faces"], ...]
+    gamma_dot: Float[Array, "*grid"]
+    solid: Bool[Array, "*grid"]

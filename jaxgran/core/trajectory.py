@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
-import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from .state import State
 
@@ -19,9 +21,9 @@ class Trajectory(eqx.Module):
         axis, else None.
     """
 
-    t: jnp.ndarray
-    evf: jnp.ndarray
-    conc: jnp.ndarray
+    t: Float[Array, " n_saves"]
+    evf: Float[Array, " n_saves *grid"]
+    conc: Float[Array, " n_saves n_species *grid"]
     final: State
     scene: object = eqx.field(static=True)
-    mechanics: object = None
+    mechanics: Any = None  # a jaxgran.mechanics.lagrangian.MechanicsState (a higher layer)

@@ -27,6 +27,7 @@ import optax
 from ..core.errors import JaxgranError, ParameterError, require
 from ..core.params import Params
 from ..run.driver import check_stability, plan, setup, simulate_pure
+from ..setup.scenes import Scene
 from . import history as fit_history
 from .bounds import Bound, bound_for
 from .targets import Target, abscissa, observe, squared_error
@@ -46,7 +47,7 @@ class Objective:
         kinds: the targets' observables; t_end, save_every: the run's time plan [s].
     """
 
-    scene: object
+    scene: Scene
     fit: tuple[str, ...]
     bounds: tuple[Bound, ...]
     kinds: tuple
@@ -149,17 +150,18 @@ def time_plan(targets, t_end: float | None, save_every: float | None):
     median spacing (at most 1000 saves), a whole number of saves."""
     timed = [tg for tg in targets if abscissa(tg.kind) == "t"]
     require(bool(timed) or t_end is not None, "t_end", t_end, "a value when no target is a time curve")
-    t_max = max((max(tg.t) for tg in timed), default=t_end)
+    t_max = float(max((max(tg.t) for tg in timed), default=t_end or 0.0))
     if save_every is None:
-        t_end = t_max if t_end is None else t_end
+        end = t_max if t_end is None else float(t_end)
         gaps = [np.median(np.diff(np.unique(tg.t))) for tg in timed if len(set(tg.t)) > 1]
-        spacing = min(gaps) if gaps else t_end
-        n = int(min(max(math.ceil(t_end / spacing - 1e-9), 1), 1000))
-        save_every = t_end / n
-    elif t_end is None:
-        t_end = save_every * max(1, math.ceil(t_max / save_every - 1e-9))
-    require(t_end > 0, "t_end", t_end, "t_end > 0 [s] (targets beyond t = 0)")
-    return float(t_end), float(save_every)
+        spacing = float(min(gaps)) if gaps else end
+        n = int(min(max(math.ceil(end / spacing - 1e-9), 1), 1000)) if spacing > 0 else 1
+        every = end / n
+    else:
+        every = float(save_every)
+        end = every * max(1, math.ceil(t_max / every - 1e-9)) if t_end is None else float(t_end)
+    require(end > 0, "t_end", end, "t_end > 0 [s] (targets beyond t = 0)")
+    return end, every
 
 
 def _targets(targets) -> tuple[Target, ...]:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import h5py
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..core.errors import JaxgranError
@@ -166,11 +167,11 @@ class RunWriter:
                      for k in MECHANICS_FIELDS}
             mech = dataclasses.replace(mech, **saved)
         return State(
-            t=np.asarray(self.f["t"][i], like.t.dtype),
-            step=np.asarray(self.f["step"][i], like.step.dtype),
-            evf=np.asarray(self.f["fields/evf"][i], like.evf.dtype),
-            conc=np.asarray(self.f["fields/conc"][i], like.conc.dtype),
-            substep_ratio=np.zeros((), like.substep_ratio.dtype),
+            t=jnp.asarray(self.f["t"][i], like.t.dtype),
+            step=jnp.asarray(self.f["step"][i], like.step.dtype),
+            evf=jnp.asarray(self.f["fields/evf"][i], like.evf.dtype),
+            conc=jnp.asarray(self.f["fields/conc"][i], like.conc.dtype),
+            substep_ratio=jnp.zeros((), like.substep_ratio.dtype),
             mechanics=mech,
         )
 

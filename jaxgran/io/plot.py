@@ -233,8 +233,9 @@ def profile(path, z, curves: Mapping, xlabel: str, ylabel: str, reference: Mappi
         ax = axes[0, 0]
         for label, curve in curves.items():
             ax.plot(*_xy(z, curve), lw=1.6, label=label)
-        for k, (label, curve) in enumerate((reference or {}).items()):
-            ax.plot(*_xy(z, curve), ls="--", color=str(0.45 * k / max(1, len(reference) - 1)),
+        refs = dict(reference or {})
+        for k, (label, curve) in enumerate(refs.items()):
+            ax.plot(*_xy(z, curve), ls="--", color=str(0.45 * k / max(1, len(refs) - 1)),
                     lw=1.2, label=label)
         _finish(ax, xlabel, ylabel, title)
     return path

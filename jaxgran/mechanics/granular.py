@@ -143,7 +143,7 @@ class GranularMechanics(Motion):
             if grid.periodic[a]:
                 continue
             for end in (0, grid.shape[a]):
-                idx = [slice(None)] * grid.dim
+                idx: list[slice | int] = [slice(None)] * grid.dim
                 idx[a] = end
                 if self.walls == "stick":
                     out[tuple(idx)] = True

@@ -51,10 +51,10 @@ class MechanicsState(eqx.Module):
     vel: jnp.ndarray
     stress: jnp.ndarray
     eps_p: jnp.ndarray
-    m: jnp.ndarray = None
-    force: jnp.ndarray = None
-    torque: jnp.ndarray = None
-    gamma_dot: jnp.ndarray = None
+    m: jnp.ndarray | None = None
+    force: jnp.ndarray | None = None
+    torque: jnp.ndarray | None = None
+    gamma_dot: jnp.ndarray | None = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> MechanicsState:
@@ -90,9 +90,8 @@ def hourglass_modes(dim: int) -> np.ndarray:
     products of two or more corner signs (1 mode in 2D, 4 in 3D), orthogonal to every linear
     velocity field, normalised to unit length."""
     signs = np.array([[2 * c - 1 for c in corner] for corner in _corners(dim)], float)
-    modes = [np.prod(signs[:, list(axes)], axis=1)
-             for k in range(2, dim + 1) for axes in itertools.combinations(range(dim), k)]
-    modes = np.array(modes)
+    modes = np.array([np.prod(signs[:, list(axes)], axis=1)
+                      for k in range(2, dim + 1) for axes in itertools.combinations(range(dim), k)])
     return modes / np.linalg.norm(modes, axis=1, keepdims=True)
 
 
@@ -110,7 +109,7 @@ def scatter(per_corner, grid: Grid):
     for a in range(grid.dim):
         if grid.periodic[a]:
             n = grid.shape[a]
-            first = [slice(None)] * out.ndim
+            first: list[slice | int] = [slice(None)] * out.ndim
             last = list(first)
             first[a], last[a] = 0, n
             both = out[tuple(first)] + out[tuple(last)]
@@ -225,11 +224,11 @@ def constitutive(stress, L, dt, params, material: str):
         )
         return res.stress, res.deps_eq, res.gamma_dot_p
     sigma_t = params.sigma_t if material == "mohr_coulomb" else None  # Drucker-Prager: its apex
-    res = mat.stress_update(
+    plastic = mat.stress_update(
         stress, D, W, dt, params.E, params.nu, params.phi, params.psi, params.cohesion, sigma_t,
         yield_surface=material,
     )
-    return res.stress, res.deps_eq, mat.shear_rate(res.deps_p, dt)
+    return plastic.stress, plastic.deps_eq, mat.shear_rate(plastic.deps_p, dt)
 
 
 def lagrangian_step(

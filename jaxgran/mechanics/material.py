@@ -186,15 +186,15 @@ def return_mapping(
     """
     _check_surface(yield_surface, sigma_t)
     # sigma_t = None -> +inf, so that min(sigma_t, apex) = apex and one compiled program serves both
-    args = [K, G, phi, psi, cohesion] + (
+    given = [K, G, phi, psi, cohesion] + (
         [jnp.inf if sigma_t is None else sigma_t] if yield_surface == SURFACES[0] else []
     )
-    dtype = jnp.result_type(stress, *args, float)
+    dtype = jnp.result_type(stress, *given, float)
     stress = jnp.asarray(stress, dtype)
     n = n_components(stress)
-    batch = jnp.broadcast_shapes(stress.shape[:-1], *(jnp.shape(a) for a in args))
+    batch = jnp.broadcast_shapes(stress.shape[:-1], *(jnp.shape(a) for a in given))
     stress = jnp.broadcast_to(stress, batch + (n,))
-    args = tuple(jnp.broadcast_to(jnp.asarray(a, dtype), batch) for a in args)
+    args = tuple(jnp.broadcast_to(jnp.asarray(a, dtype), batch) for a in given)
     if yield_surface == "drucker_prager":
         new, region = _drucker_prager(stress, *args)
     else:

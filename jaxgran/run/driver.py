@@ -63,7 +63,7 @@ def _start_from(given: State, fresh: State) -> State:
     """``given`` checked against the scene's own initial state ``fresh`` (same fields, shapes
     and dtypes), so a continuation cannot silently change the compiled step."""
     a, b = jax.tree_util.tree_structure(given), jax.tree_util.tree_structure(fresh)
-    if a != b:
+    if str(a) != str(b):
         raise ParameterError("initial_state", type(given).__name__,
                              "a State of this scene (same fields, with mechanics exactly when the "
                              "scene has the 'mechanics' effect)")
@@ -160,7 +160,10 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
         mech_good = None if mech is None else {k: v[:good] for k, v in mech.items()}
         if writer is not None and good > 0:
             writer.append(t[:good], evf[:good], conc[:good], steps_done[:good], mech_good)
-        ts.append(t[:good]), evfs.append(evf[:good]), concs.append(conc[:good]), mechs.append(mech_good)
+        ts.append(t[:good])
+        evfs.append(evf[:good])
+        concs.append(conc[:good])
+        mechs.append(mech_good)
         if good < n:
             bar.close()
             field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps,
@@ -239,7 +242,7 @@ class Progress:
     def __init__(self, total: int, t_end: float, enabled: bool = True, t0: float = 0.0):
         self.total, self.t_end, self.enabled, self.t0 = total, t_end, enabled, t0
         self.start = time.perf_counter()
-        self.marks = []  # (time, saves done) of the first two reports
+        self.marks: list[tuple[float, int]] = []  # (time, saves done) of the first two reports
 
     def update(self, done: int) -> None:
         """Report ``done`` saves. The rate is measured from the report after the first chunk, so

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +13,9 @@ from ..core.errors import require
 from ..core.grid import Grid
 from ..core.state import State
 from ..transport.diffusion import diffusivity
+
+if TYPE_CHECKING:  # a drum bed is drawn from the prescribed drum's geometry
+    from .prescribed import RollingDrum
 
 
 def gaussian_pulse(x, t, D, t0: float, center):
@@ -99,7 +104,7 @@ class DrumBed:
     ``"top_bottom"`` (c = 1 above the axis) or ``"mixed"`` (c = ``c0`` everywhere). The free
     surface lies at ``params.repose`` or, with ``level``, horizontal (a drum at rest)."""
 
-    drum: object
+    drum: RollingDrum
     split: str = "left_right"
     c0: float = 0.5
     level: bool = False
@@ -127,7 +132,7 @@ class Region:
     2x2x2 in 3D), coloured c = 1 below ``split_at`` [m] along ``split_axis`` (c = 1 everywhere
     when ``split_at`` is None)."""
 
-    sdf: object
+    sdf: Callable
     split_axis: int = 1
     split_at: float | None = None
 
