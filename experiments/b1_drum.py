@@ -31,6 +31,7 @@ from jaxgran import bed
 from jaxgran.mechanics.lagrangian import stable_dt
 
 X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
+DIAMETER = 0.07  # drum40 [m]
 DEM_ANGLE, DEM_LAYER, DEM_USURF = 29.0, 0.00987, 0.185
 
 
@@ -81,9 +82,15 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
             "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
 
 
-def bed_rotation_ratio(scene, vel_nodes, evf, omega):
-    """Angular speed of the bed's lower part (full cells below y = -18 mm) over the drum's:
-    below 1 when the bed slips on the wall (the DEM's passive layer turns at 0.97)."""
+def bed_rotation_ratio(scene, vel_nodes, angle, omega):
+    """The bed's rotation 2-6 mm above the wall over the drum's, as the DEM README defines it
+    (:func:`jaxgran.analysis.bed.wall_rotation_ratio`; the DEM's passive layer turns at 0.97)."""
+    return bed.wall_rotation_ratio(vel_nodes, scene.grid, angle, omega, 0.5 * DIAMETER)
+
+
+def bulk_rotation_ratio(scene, vel_nodes, evf, omega):
+    """Angular speed of the bed's lower part (full cells below y = -18 mm) over the drum's: a
+    coarser indicator that includes the base of the flowing layer (the earlier definition)."""
     v = bed.cell_velocity(vel_nodes)
     x, y = (np.asarray(c) for c in scene.grid.cell_centers())
     r = np.hypot(x, y)
@@ -149,7 +156,8 @@ def main():
                                                        np.asarray(traj.mechanics.m)[0].sum() - 1).max()),
                                "evf_max": float(np.asarray(traj.evf).max()),
                                "shear": shear_in_layer(scene, traj, mean, 4.0),
-                               "bed_rotation_ratio": bed_rotation_ratio(scene, vel, evf, rpm * np.pi / 30)}
+                               "bed_rotation_ratio": bed_rotation_ratio(scene, vel, mean, rpm * np.pi / 30),
+                               "bulk_rotation_ratio": bulk_rotation_ratio(scene, vel, evf, rpm * np.pi / 30)}
             keep15 = (scene, traj, depth, u, fields)
     if not quick:
         result["phi_scan"] = {}

@@ -27,7 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from b1_drum import X_RANGE, bed_rotation_ratio, layer_stats  # noqa: E402  (switches on x64)
+from b1_drum import X_RANGE, bed_rotation_ratio, bulk_rotation_ratio, layer_stats  # noqa: E402  (switches on x64)
 
 import jaxgran as jg  # noqa: E402
 from jaxgran import bed  # noqa: E402
@@ -54,12 +54,13 @@ def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 
     last = np.asarray(traj.t) >= (revs - 0.5) * period - 1e-9
     angle = float(ang[last].mean())
     vel, evf, _, _, layer, umax = layer_stats(scene, traj, angle, period)
-    ratio = bed_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
+    ratio = bed_rotation_ratio(scene, vel, angle, rpm * math.pi / 30)
+    bulk = bulk_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
     m = np.asarray(traj.mechanics.m)
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
             "staircase_contact": staircase,
             "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
-            "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio,
+            "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio, "bulk_rotation_ratio": bulk,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
             "evf_max": float(np.asarray(traj.evf).max()), "wall_s": round(wall, 1)}
 

@@ -29,6 +29,7 @@ import traceback
 from pathlib import Path
 
 EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_UNSTABLE = 0, 1, 2, 3
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report a Ctrl-C
 
 
 def _log(args, message: str) -> None:
@@ -48,6 +49,7 @@ def _run(args) -> dict:
     import numpy as np
 
     import jaxgran as jg
+    from jaxgran.core.errors import ParameterError
     from jaxgran.setup.scenefile import load_scene_file, resolve
 
     path = resolve(args.file)
@@ -55,9 +57,14 @@ def _run(args) -> dict:
     if scene.precision == "float64":
         jax.config.update("jax_enable_x64", True)
     out = args.out or f"{path.stem}.h5"
-    resumed = bool(args.resume and os.path.exists(out))  # --resume without a file: a fresh run
+    if args.resume and not os.path.exists(out):
+        raise ParameterError("--resume", out,
+                             "an existing run file to continue (drop --resume to start a new run)")
+    resumed = bool(args.resume)
     if resumed:
         _check_resume_plan(out, run)
+    sets = "".join(f" --set {s}" for s in args.set)
+    args.resume_hint = f"jaxgran run {args.file} --out {out} --resume{sets}"
     n_saves = int(round(run.t_end / run.save_every))
     cells = "x".join(map(str, scene.grid.shape))
     _log(
@@ -192,6 +199,10 @@ def _demo(args) -> dict:
     import jaxgran as jg
     from jaxgran.io import plot
 
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        from jaxgran.core.errors import ParameterError
+
+        raise ParameterError("--out", args.out, "a folder (it is an existing file)")
     os.makedirs(args.out, exist_ok=True)
     revolutions = 1.0 if args.quick else 3.0
     scene = jg.scenes.prescribed_drum(diameter=0.07, dx=1.5e-3, effects=("diffusion", "convection"))
@@ -330,6 +341,9 @@ def _parser() -> argparse.ArgumentParser:
         description=__doc__.splitlines()[0],
         epilog="Exit codes: 0 ok, 1 unexpected failure, 2 bad input, 3 the run went unstable.",
     )
+    from jaxgran.core.version import __version__
+
+    parser.add_argument("--version", action="version", version=f"jaxgran {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scene file (TOML) to an HDF5 run file")
     run.add_argument("file", help="scene file, or the name of a shipped one (jaxgran info lists them)")
@@ -407,6 +421,13 @@ def main(argv=None) -> int:
 
     try:
         result = COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        hint = getattr(args, "resume_hint", None)
+        more = f"; every complete save is in the run file: continue with `{hint}`" if hint else ""
+        print(f"\njaxgran: interrupted{more}", file=sys.stderr)
+        if args.json:
+            print(json.dumps({"error": "interrupted", "exit_code": EXIT_INTERRUPTED, "resume": hint}))
+        return EXIT_INTERRUPTED
     except InstabilityError as e:
         return _fail(args, e, EXIT_UNSTABLE)
     except JaxgranError as e:

@@ -241,3 +241,35 @@ def test_calibrate_and_sweep_commands(tmp_path, capsys):
                                rtol=1e-5)
     code, _ = _cli(capsys, "sweep", "prescribed_drum", "--grid", "chi")
     assert code == 2
+
+
+def test_ctrl_c_exits_130_with_the_resume_command(tmp_path):
+    """SIGINT (Ctrl-C) during ``jaxgran run``: no traceback, exit 130, a closed file with the
+    complete saves, and the command that continues it."""
+    exe, env = _script(), _subprocess_env()
+    sets = ["scene.dx=1e-3", "run.t_end=12", "run.save_every=0.4", "run.chunk_saves=1"]
+    out = tmp_path / "stopped.h5"
+    cmd = [exe, "run", "prescribed_drum", *sum((["--set", s] for s in sets), []), "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 240
+    while _saves(out) < 3 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert f"--out {out} --resume" in err and "--set run.t_end=12" in err
+    assert len(io.load(out)["t"]) >= 3
+
+
+def test_resume_of_a_missing_file_is_refused_and_version_prints(tmp_path, capsys):
+    code, result = _cli(capsys, "run", "pulse", "--out", str(tmp_path / "none.h5"), "--resume", "--quiet")
+    assert code == EXIT_INPUT and "--resume" in result["error"] and "existing run file" in result["error"]
+    assert not (tmp_path / "none.h5").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("jaxgran ")
+    (tmp_path / "file").write_text("x")
+    code, result = _cli(capsys, "demo", "--out", str(tmp_path / "file"), "--quick", "--quiet")
+    assert code == EXIT_INPUT and "--out" in result["error"]

@@ -73,7 +73,8 @@ def test_imports_point_only_downwards():
 
 
 def test_no_import_cycle():
-    graph = {m: {t for t in ts if t in _graph_modules()} for m, ts in _graph().items()}
+    full = _graph()
+    graph = {m: {t for t in ts if t in full} for m, ts in full.items()}
     state: dict[str, int] = {}  # 1 = on the path, 2 = done
 
     def visit(m, path):
@@ -88,10 +89,6 @@ def test_no_import_cycle():
     for m in graph:
         if m not in state:
             visit(m, [m])
-
-
-def _graph_modules() -> set[str]:
-    return set(_graph())
 
 
 def test_the_checker_sees_a_violation(tmp_path):

@@ -329,7 +329,7 @@ def test_lagrangian_step_accepts_mu_i():
         return s, g
 
     s, g = jax.jit(lambda s: jax.lax.scan(body, s, None, length=200))(
-        lagrangian.FlowState.at_rest(grid, jnp.float64)
+        lagrangian.MechanicsState.at_rest(grid, jnp.float64)
     )
     assert all(bool(jnp.all(jnp.isfinite(a))) for a in (s.vel, s.stress, s.eps_p, g))
     assert float(jnp.min(s.stress[..., 1])) < 0  # the column carries its weight

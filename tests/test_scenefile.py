@@ -122,9 +122,10 @@ def test_bad_files(tmp_path):
 
 
 def test_key_tables_match_the_code():
-    """The key tables are the factories' arguments, the Params and Scheme fields."""
+    """The key tables are the factories' arguments (but ``scheme`` and ``params``, which the
+    [scheme] and [params] tables give), the Params and Scheme fields."""
     for name, keys in sf.FACTORY_KEYS.items():
-        args = set(inspect.signature(getattr(jg.scenes, name)).parameters) - {"scheme"}
+        args = set(inspect.signature(getattr(jg.scenes, name)).parameters) - {"scheme", "params"}
         assert args == set(keys) | set(sf.SCENE_COMMON), name
     assert set(sf.PARAM_KEYS) == {f.name for f in dataclasses.fields(jg.Params)}
     assert set(sf.SCHEME_KEYS) == {f.name for f in dataclasses.fields(jg.Scheme)}

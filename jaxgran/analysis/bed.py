@@ -74,6 +74,24 @@ def downslope_profile(vel_nodes, evf, grid: Grid, angle_deg: float, through=(0.0
     return (s_surf - s[keep])[::-1], u[keep][::-1]
 
 
+def wall_rotation_ratio(vel_nodes, grid: Grid, angle_deg: float, omega: float, radius: float,
+                        center=(0.0, 0.0), band=(2e-3, 6e-3)) -> float:
+    """Bed rotation near the wall over the solid body's (a slip indicator; 1 = no slip), as
+    ``shared/dem/README.md`` defines it: the downslope velocity on the normal to the free
+    surface through the drum axis, at heights ``band`` [m] above the wall (below the axis),
+    divided by the solid-body value ``-omega rho`` there (``rho`` the distance from the axis),
+    averaged over the band. ``vel_nodes``: a (time-averaged) nodal velocity [m/s];
+    ``angle_deg``: the surface angle (rising towards +x); ``omega`` [rad/s], ``radius`` [m]."""
+    v = cell_velocity(vel_nodes)
+    beta = np.deg2rad(angle_deg)
+    down = np.array([-np.cos(beta), -np.sin(beta)])
+    normal = np.array([-np.sin(beta), np.cos(beta)])
+    rho = radius - np.linspace(band[0], band[1], 9)  # distances from the axis, below it
+    pts = np.asarray(center)[None] - rho[:, None] * normal[None]
+    u = _bilinear(v[..., 0], grid, pts) * down[0] + _bilinear(v[..., 1], grid, pts) * down[1]
+    return float(np.mean(u / (-omega * rho)))
+
+
 def layer_thickness(depth, u_down) -> float:
     """Depth [m] where the downslope velocity first changes sign below the surface (the
     flowing layer over the counter-moving bed), interpolated; NaN without a sign change."""

@@ -148,34 +148,36 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
         state = writer.state_at(done, state)
     elif writer is not None:
         writer.append(ts[0], evfs[0], concs[0], np.asarray([step0]), mechs[0])
-    bar = Progress(n_saves, t_end, enabled=progress, t0=t0)
-    bar.update(done)
-    while done < n_saves:
-        n = min(chunk_saves, n_saves - done)
-        new, (t, evf, conc, ratio, mech) = _chunk(scene, state, params, kin, n, steps, dt)
-        t, evf, conc, ratio = map(np.asarray, (t, evf, conc, ratio))
-        mech = _mechanics_series(mech, np.asarray)
-        good = _good_saves(evf, conc, ratio, mech, speed_limit)
-        steps_done = step0 + (done + 1 + np.arange(n)) * steps
-        mech_good = None if mech is None else {k: v[:good] for k, v in mech.items()}
-        if writer is not None and good > 0:
-            writer.append(t[:good], evf[:good], conc[:good], steps_done[:good], mech_good)
-        ts.append(t[:good])
-        evfs.append(evf[:good])
-        concs.append(conc[:good])
-        mechs.append(mech_good)
-        if good < n:
-            bar.close()
-            field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps,
-                                      None if mech is None else {k: v[good] for k, v in mech.items()},
-                                      speed_limit)
-            raise InstabilityError(int(steps_done[good]), float(t[good]), field, detail)
-        state = new
-        done += n
+    try:  # a Ctrl-C or an instability leaves a closed file with every complete save
+        bar = Progress(n_saves, t_end, enabled=progress, t0=t0)
         bar.update(done)
-    bar.close()
-    if writer is not None:
-        writer.close()
+        while done < n_saves:
+            n = min(chunk_saves, n_saves - done)
+            new, (t, evf, conc, ratio, mech) = _chunk(scene, state, params, kin, n, steps, dt)
+            t, evf, conc, ratio = map(np.asarray, (t, evf, conc, ratio))
+            mech = _mechanics_series(mech, np.asarray)
+            good = _good_saves(evf, conc, ratio, mech, speed_limit)
+            steps_done = step0 + (done + 1 + np.arange(n)) * steps
+            mech_good = None if mech is None else {k: v[:good] for k, v in mech.items()}
+            if writer is not None and good > 0:
+                writer.append(t[:good], evf[:good], conc[:good], steps_done[:good], mech_good)
+            ts.append(t[:good])
+            evfs.append(evf[:good])
+            concs.append(conc[:good])
+            mechs.append(mech_good)
+            if good < n:
+                bar.close()
+                field, detail = _diagnose(evf[good], conc[good], ratio[good], scene.scheme.max_substeps,
+                                          None if mech is None else {k: v[good] for k, v in mech.items()},
+                                          speed_limit)
+                raise InstabilityError(int(steps_done[good]), float(t[good]), field, detail)
+            state = new
+            done += n
+            bar.update(done)
+        bar.close()
+    finally:
+        if writer is not None:
+            writer.close()
     saved_mech = None
     if mechs[0] is not None:
         joined = {k: jnp.asarray(np.concatenate([f[k] for f in mechs])) for k in mechs[0]}
@@ -245,23 +247,35 @@ class Progress:
         self.marks: list[tuple[float, int]] = []  # (time, saves done) of the first two reports
 
     def update(self, done: int) -> None:
-        """Report ``done`` saves. The rate is measured from the report after the first chunk, so
-        compilation does not distort the ETA; until then, from the start."""
+        """Report ``done`` saves. The first report says the first chunk is compiling; the rate
+        and ETA are measured from the report after the first chunk, so compilation does not
+        distort them. On a terminal the line is rewritten in place, elsewhere (a log file)
+        each report is a line of its own."""
         if not self.enabled:
             return
         now = time.perf_counter()
         if len(self.marks) < 2:
             self.marks.append((now, done))
-        t0, d0 = self.marks[-1] if len(self.marks) == 2 and done > self.marks[1][1] else self.marks[0]
-        rate = (done - d0) / (now - t0) if done > d0 and now > t0 else 0.0
-        eta = f"{(self.total - done) / rate:.1f} s" if rate > 0 else "..."
         frac = done / self.total
         now_t, end_t = self.t0 + frac * self.t_end, self.t0 + self.t_end
-        sys.stderr.write(f"\r[jaxgran] {100 * frac:5.1f}%  t = {now_t:.4g}/{end_t:.4g} s"
-                         f"  {rate:.3g} saves/s  ETA {eta}   ")
+        head = f"[jaxgran] {100 * frac:5.1f}%  t = {now_t:.4g}/{end_t:.4g} s"
+        if len(self.marks) == 1:
+            tail = "  compiling the first chunk ..."
+        elif done > self.marks[1][1]:
+            t1, d1 = self.marks[1]
+            rate = (done - d1) / (now - t1) if now > t1 else 0.0
+            eta = f"{(self.total - done) / rate:.1f} s" if rate > 0 else "..."
+            tail = f"  {rate:.3g} saves/s  ETA {eta}"
+        else:
+            tail = f"  first chunk in {now - self.marks[0][0]:.1f} s (with compilation)"
+        if sys.stderr.isatty():
+            sys.stderr.write(f"\r{head}{tail}   ")
+        else:
+            sys.stderr.write(f"{head}{tail}\n")
         sys.stderr.flush()
 
     def close(self) -> None:
         if self.enabled:
-            sys.stderr.write(f"\n[jaxgran] done in {time.perf_counter() - self.start:.1f} s\n")
+            end = "\n" if sys.stderr.isatty() else ""
+            sys.stderr.write(f"{end}[jaxgran] done in {time.perf_counter() - self.start:.1f} s\n")
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import inspect
 import math
 import os
 import sys
@@ -337,16 +338,18 @@ def load_scene_file(path, overrides: Mapping | Iterable[str] | None = None):
         if not isinstance(section, dict):
             raise ParameterError(table, section, f"a [{table}] table")
 
-    scene = _scene(doc, origins, where)
     params_kw = _table(doc, "params", PARAM_KEYS, origins, where)
     try:
         params = Params(**params_kw)
     except ParameterError as e:
         raise _prefixed("params", params_kw, e) from None
+    scene = _scene(doc, origins, where, params)
     return scene, params, _run(doc, scene, origins, where)
 
 
-def _scene(doc: dict, origins: dict, where: str):
+def _scene(doc: dict, origins: dict, where: str, params: Params):
+    """The Scene of ``doc``'s [scene] and [scheme] tables; a factory with a ``params`` argument
+    (its default step follows the material) gets the file's Params."""
     section = dict(doc.get("scene", {}))
     if "factory" not in section:
         raise ParameterError("scene.factory", None, f"a [scene] factory, one of {', '.join(FACTORY_KEYS)}")
@@ -364,6 +367,8 @@ def _scene(doc: dict, origins: dict, where: str):
     )
     if "effects" in kwargs:
         kwargs["effects"] = _renamed_effects(kwargs["effects"], origins.get(("scene", "effects"), where))
+    if "params" in inspect.signature(getattr(scenes, factory)).parameters:
+        kwargs["params"] = params
     try:
         scene = getattr(scenes, factory)(**kwargs)
     except ParameterError as e:
