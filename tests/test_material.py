@@ -153,7 +153,11 @@ def _check_state(p, Q, params, trial_v, out, *, yield_surface="mohr_coulomb"):
 def states(draw, n):
     """One trial state: principal values (with forced repeats), frame and material constants."""
     scale = 10 ** draw(st.floats(2, 5))
-    p = np.array([draw(st.floats(-1, 1)) for _ in range(3)]) * scale + draw(st.floats(-1, 1)) * scale
+    # unit draws below 1e-12 are exact zeros: hypothesis also draws values like 3e-256, whose
+    # squares underflow in any float64 code (a stress of 1e-254 Pa is round-off of zero, and
+    # the zero-stress cases are drawn as exact zeros and ties)
+    unit = st.floats(-1, 1).map(lambda x: 0.0 if abs(x) < 1e-12 else x)
+    p = np.array([draw(unit) for _ in range(3)]) * scale + draw(unit) * scale
     tie = draw(st.sampled_from(["none", "none", "12", "23", "13", "all"]))
     if tie == "12":
         p[1] = p[0]
