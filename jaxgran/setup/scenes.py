@@ -20,7 +20,7 @@ from ..geometry.shapes import Box, Circle, Complement, Intersection, RoundedBox,
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
 from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
-from .params import Params
+from ..core.params import Params
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 
 PRECISIONS = ("float32", "float64")
