@@ -24,7 +24,7 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
-from common import PRECISION, dem_csv, dem_mixing_index, log, shared_dir, start
+from common import PRECISION, colour_left, dem_csv, dem_mixing_index, log, shared_dir, start
 
 import jaxgran as jg
 from jaxgran import bed
@@ -118,10 +118,7 @@ def coupled_mixing(exp, dx, chi, E):
     params = jg.Params(phi=20.0, rpm=15.0, E=E, chi=chi, d_p=2e-3, rho=930.0)
     spin_up = 2.0 if exp.quick else 4.0  # half a revolution in the quick mode
     spin = exp.simulate("coupled spin-up", scene, params, spin_up, spin_up / 4)
-    state = spin.final
-    x = np.asarray(scene.grid.cell_centers()[0])
-    red = np.clip(0.5 - x / scene.grid.dx, 0.0, 1.0)
-    state = dataclasses.replace(state, conc=jnp.asarray(red[None], state.conc.dtype))
+    state = colour_left(spin.final, scene.grid)
     revs = 0.5 if exp.quick else 3
     run = jg.simulate(scene, params, 4.0 * revs, 0.2, initial_state=state, progress=False)
     traj = dataclasses.replace(run, t=run.t - spin_up)  # time since colouring

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -42,13 +43,15 @@ class Experiment:
         return os.fspath(self.dir / name)
 
     def simulate(self, label: str, scene, params, t_end: float, save_every: float,
-                 h5: str | None = None) -> jg.Trajectory:
+                 h5: str | None = None, initial_state=None) -> jg.Trajectory:
         """``jg.simulate`` in one compiled chunk, timed (compilation included) and logged to
-        stderr; ``h5`` names an HDF5 file in the output folder to write."""
+        stderr; ``h5`` names an HDF5 file in the output folder to write; ``initial_state`` as
+        in ``jg.simulate``."""
         t = time.perf_counter()
         n_saves = int(round(t_end / save_every))
         traj = jg.simulate(scene, params, t_end, save_every, chunk_saves=n_saves,
-                           out=self.path(h5) if h5 else None, progress=False)
+                           out=self.path(h5) if h5 else None, progress=False,
+                           initial_state=initial_state)
         wall = time.perf_counter() - t
         self.runs.append({"run": label, "cells": scene.grid.n_cells, "wall_s": round(wall, 2)})
         log(f"[{self.id}] {label}: {scene.grid.shape} cells, t_end {t_end:g} s, {wall:.1f} s")
@@ -123,6 +126,14 @@ def dem_csv(relative: str) -> dict | None:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def colour_left(state, grid):
+    """``state`` with one species, red where x < 0 as the DEM colours drum40 (the cell's share
+    of x < 0, so the cut is sharp at any dx)."""
+    x = np.asarray(grid.cell_centers()[0])
+    red = np.clip(0.5 - x / grid.dx, 0.0, 1.0)
+    return dataclasses.replace(state, conc=jax.numpy.asarray(red[None], state.conc.dtype))
 
 
 def dem_mixing_index(traj, h: float = 5e-3, min_fill: float = 0.25):

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from .errors import require
 
-LIMITERS = ("upwind", "minmod", "vanleer", "superbee")
+LIMITERS = ("upwind", "minmod", "vanleer", "mc", "superbee")
 SPLITTINGS = ("lie", "strang")
 EFFECTS = ("mechanics", "convection", "diffusion", "percolation", "cahn_hilliard")
 """The operators a scene may list, in the order of splitting it chooses."""
@@ -18,7 +18,7 @@ class Scheme:
 
     Args:
         limiter: convection scheme: ``"upwind"`` (first order) or a MUSCL limiter
-            (``"minmod"``, ``"vanleer"``, ``"superbee"``; second order away from extrema).
+            (``"minmod"``, ``"vanleer"``, ``"mc"``, ``"superbee"``; second order away from extrema).
         cfl: largest Courant number of one directional convection sweep [-].
         dilatation: add the Weymouth & Yue (2010) dilatation term in each directional sweep, so
             that a discretely divergence-free flow keeps full cells exactly full.

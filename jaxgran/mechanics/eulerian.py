@@ -100,7 +100,8 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
             rho: material density [kg/m^3] (uniform); limiter: for evf (the material interface);
             field_limiter: for the cell fields and the nodal velocity (default ``limiter``).
-    Returns (vel, evf, fields).
+    Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
+    fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
     ngrid = _node_grid(grid)
     mass_n = _distinct(nodal_mass(evf, rho, grid), grid)
@@ -112,11 +113,13 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
 
     def run(order):
         def go(carry):
-            evf_, fields_, mass_, mom_ = carry
+            evf_, fields_, mass_, mom_, fluxes = carry
+            fluxes = list(fluxes)
             for a in order:
                 courant = face_u[a] * (dt / grid.dx) * stencils.wall_mask(grid, a, evf_.dtype)
                 evf_, fields_, vol_flux = remap.sweep(evf_, fields_, courant, None, None, grid, a,
                                                       limiter, dilatation=False, field_limiter=fl)
+                fluxes[a] = vol_flux
                 mass_flux = rho * grid.cell_volume * dual_flux(vol_flux, grid, a)
                 dual_cr = dual_flux(courant, grid, a)
                 # nodes with next to no mass have no velocity to carry (and 1/mass^2 in the
@@ -126,15 +129,16 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                 v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
-            return evf_, fields_, mass_, mom_
+            return evf_, fields_, mass_, mom_, tuple(fluxes)
         return go
 
-    carry = (evf, fields, mass_n, mom)
+    zero = tuple(jnp.zeros(grid.face_shape(a), evf.dtype) for a in axes)
+    carry = (evf, fields, mass_n, mom, zero)
     if grid.dim == 1:
         carry = run(axes)(carry)
     else:
         carry = jax.lax.cond(parity % 2 == 0, run(axes), run(axes[::-1]), carry)
-    evf, fields, mass_n, mom = carry
+    evf, fields, mass_n, mom, fluxes = carry
     vel = jnp.where((mass_n > tiny)[..., None], mom / jnp.where(mass_n > tiny, mass_n, 1.0)[..., None], 0.0)
-    return _close(vel, grid), evf, fields
+    return _close(vel, grid), evf, fields, fluxes
 

@@ -26,6 +26,7 @@ from ..core.grid import Grid, nodes_touching, solid_cells
 from ..core.motion import Motion
 from ..core.scheme import LIMITERS, Scheme
 from ..core.state import Kinematics, State
+from ..transport import advection
 from ..transport.advection import convection_dt
 from . import contact
 from .eulerian import face_velocities, remap_step
@@ -40,7 +41,14 @@ from .lagrangian import (
 )
 
 WALLS = ("slip", "stick")
+CONC_TRANSPORTS = ("every_step", "subcycled")
 BODY_CONTACTS = ("coulomb", "stick")
+
+
+def _pending_source(flow: MechanicsState):
+    """The material amount the concentrations refer to, ``m + sum_a div(conc_flux[a])``: the
+    fluxes (face shape, one more entry along their axis) have not moved them yet."""
+    return flow.m + sum(jnp.diff(f, axis=a) for a, f in enumerate(flow.conc_flux))
 
 
 @dataclass(frozen=True)
@@ -80,6 +88,16 @@ class GranularMechanics(Motion):
             with it wherever they lie (else only nodes within half a cell of its surface).
             Off by default: on the 5 mm drum it left no full cell below y = -18 mm after 2
             revolutions (bed ratio undefined) while the angle barely moved (31.3 vs 31.1 deg).
+        conc_transport: ``"every_step"`` remaps the concentrations with the stress in every
+            mechanics step, at the elastic step's Courant number (~1e-3), where a limited
+            scheme adds its numerical mixing thousands of times per cell crossed and the
+            elastic ringing moves the interface back and forth. ``"subcycled"`` sums each
+            face's material flux over the steps (:attr:`MechanicsState.conc_flux`) and moves
+            the concentrations with the sum (:func:`jaxgran.transport.advection.flux_sweeps`)
+            once its material Courant number reaches ``conc_courant`` (see :meth:`advect`).
+        conc_courant: material Courant number [-] (0 < . <= 1/2) at which the sub-cycled
+            concentration transport moves.
+        conc_limiter: limiter of the sub-cycled concentration face values.
     """
 
     bodies: tuple = ()
@@ -95,6 +113,9 @@ class GranularMechanics(Motion):
     loose_fill: float = 0.5
     body_contact: str = "coulomb"
     staircase_contact: bool = False
+    conc_transport: str = "every_step"
+    conc_courant: float = 0.4
+    conc_limiter: str = "mc"
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -117,6 +138,11 @@ class GranularMechanics(Motion):
                 self.bulk_viscosity, "bulk_viscosity >= 0 [-]")
         require(is_number(self.loose_fill) and 0 <= self.loose_fill <= 1, "loose_fill", self.loose_fill,
                 "0 <= loose_fill <= 1 [-]")
+        require(self.conc_transport in CONC_TRANSPORTS, "conc_transport", self.conc_transport,
+                f"one of {CONC_TRANSPORTS}")
+        require(is_number(self.conc_courant) and 0 < self.conc_courant <= 0.5, "conc_courant",
+                self.conc_courant, "0 < conc_courant <= 0.5 [-]")
+        require(self.conc_limiter in LIMITERS, "conc_limiter", self.conc_limiter, f"one of {LIMITERS}")
 
     def check(self, grid: Grid) -> None:
         """Refuse a motion that does not fit ``grid``."""
@@ -154,9 +180,16 @@ class GranularMechanics(Motion):
     def up_axis(self) -> int:
         return int(np.argmax(np.abs(self.gravity)))
 
+    @property
+    def subcycled(self) -> bool:
+        return self.conc_transport == "subcycled"
+
     def material_fraction(self, state: State):
-        """The conserved mass fraction ``m`` (``evf = min(m, 1)``) is what transport weighs by."""
-        return state.mechanics.m
+        """What transport weighs by: the conserved mass fraction ``m`` (``evf = min(m, 1)``)
+        that the concentrations refer to; with the sub-cycled transport, ``m`` before the
+        fluxes not yet applied to them."""
+        flow = state.mechanics
+        return _pending_source(flow) if self.subcycled else flow.m
 
     def initial(self, params, grid: Grid, state: State) -> State:
         """``state`` with its mechanics at rest, mass fraction ``m = evf``, and the geostatic
@@ -179,7 +212,18 @@ class GranularMechanics(Motion):
             stress = jnp.stack(normal + shear, axis=-1).astype(evf.dtype)
         n = len(self.bodies)
         return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
-                                   torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf))
+                                   torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf),
+                                   **self.cycle_start(grid, evf.dtype))
+
+    def cycle_start(self, grid: Grid, dtype) -> dict:
+        """The MechanicsState fields of the concentration transport at the start of a cycle (no
+        pending flux), as keyword arguments of ``dataclasses.replace``; all None with
+        ``conc_transport="every_step"``. Also turns a state of one option into one of the other
+        (the mechanics do not depend on the option), when its concentrations are up to date."""
+        if not self.subcycled:
+            return {"conc_flux": None, "conc_steps": None, "conc_moves": None}
+        return {"conc_flux": tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim)),
+                "conc_steps": jnp.zeros((), jnp.int32), "conc_moves": jnp.zeros((), jnp.int32)}
 
     def dt_limit(self, params, grid: Grid):
         """Largest stable flow step [s]."""
@@ -220,21 +264,86 @@ class GranularMechanics(Motion):
         return dataclasses.replace(state, mechanics=new), kin
 
     def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
-        """The Eulerian phase: material, stress, plastic strain, concentrations and momentum
-        back to the grid over ``dt`` [s] (``scheme.limiter`` for the material fraction).
+        """The Eulerian phase: material, stress, plastic strain, the concentrations (every step,
+        or sub-cycled: :meth:`_subcycle`) and momentum back to the grid over ``dt`` [s]
+        (``scheme.limiter`` for the material fraction).
         Returns (State, Courant ratio to ``scheme.cfl``)."""
         limiter, cfl = scheme.limiter, scheme.cfl
         flow = state.mechanics
         ns, nc = state.conc.shape[0], flow.stress.shape[-1]
-        fields = jnp.concatenate([state.conc, jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
-        vel, m, fields = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                    limiter=limiter, field_limiter=self.field_limiter)
+        carried = [] if self.subcycled else [state.conc]
+        fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
+        vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
+                                            limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)
         c = elastic_wave_speed(params.E, params.nu, params.rho)
         keep = loose_relaxation(m, dt, c, grid.dx, self.loose_fill) * (m > 0)
-        stress = keep[..., None] * jnp.moveaxis(fields[ns:ns + nc], 0, -1)
+        stress = keep[..., None] * jnp.moveaxis(fields[-1 - nc:-1], 0, -1)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
-        return dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=fields[:ns], mechanics=flow), ratio
+        conc = state.conc if self.subcycled else fields[:ns]
+        state = dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=conc, mechanics=flow)
+        if self.subcycled:
+            state = self._subcycle(state, fluxes, grid, state.step)
+        return state, ratio
+
+    def _subcycle(self, state: State, step_flux, grid: Grid, parity):
+        """Add one remap step's material fluxes ``step_flux`` (swept in the order of ``parity``)
+        to the pending sum and move the concentrations with the sum once its material Courant
+        number (:func:`jaxgran.transport.advection.outflow_ratio`) reaches ``conc_courant``.
+
+        Why a ``lax.cond`` on the accumulated material Courant number rather than a static k
+        from a speed bound: the bodies' wall speed omega R bounds nothing here (the flowing
+        layer runs ~3 times faster than the wall), the elastic ringing makes the per-step
+        fluxes partly cancel, and the bound that keeps ``c`` a convex combination is on the
+        share of a cell's material that leaves it (partly filled cells at the free surface reach
+        it long before full ones), which only the fluxes themselves tell. Where adding this
+        step would take a cell past the bound (material passing through a nearly empty cell),
+        the pending sum moves first and this step's fluxes alone after it, in the remap's own
+        order, whose intermediate amounts are the remap's (so, to round-off, bounded too).
+        """
+        flow, lim = state.mechanics, self.conc_limiter
+        acc = tuple(a + f for a, f in zip(flow.conc_flux, step_flux))
+        source = _pending_source(dataclasses.replace(flow, conc_flux=acc))
+        r = advection.outflow_ratio(source, acc, grid, flow.conc_moves)
+        none = tuple(jnp.zeros_like(f) for f in acc)
+        zero = jnp.zeros((), jnp.int32)
+
+        def wait(_):
+            return state.conc, acc, flow.conc_steps + 1, flow.conc_moves
+
+        def together(_):
+            _, conc = advection.flux_sweeps(source, state.conc, acc, grid, flow.conc_moves, lim)
+            return conc, none, zero, flow.conc_moves + 1
+
+        def apart(_):
+            mid, conc = advection.flux_sweeps(source, state.conc, flow.conc_flux, grid, flow.conc_moves, lim)
+            _, conc = advection.flux_sweeps(mid, conc, step_flux, grid, parity, lim)
+            return conc, none, zero, flow.conc_moves + 2
+
+        def move(_):
+            return jax.lax.cond(r <= 1.0, together, apart, None)
+
+        conc, acc, steps, moves = jax.lax.cond(r >= self.conc_courant, move, wait, None)
+        flow = dataclasses.replace(flow, conc_flux=acc, conc_steps=steps, conc_moves=moves)
+        return dataclasses.replace(state, conc=conc, mechanics=flow)
+
+    def complete(self, state: State, grid: Grid) -> State:
+        """Move the concentrations by the pending fluxes (sub-cycled transport), so that the
+        saved concentrations and material agree; its material Courant number is below
+        ``conc_courant`` (else it would have moved), so the move is bounded."""
+        if not self.subcycled:
+            return state
+        flow = state.mechanics
+
+        def move(_):
+            _, conc = advection.flux_sweeps(_pending_source(flow), state.conc, flow.conc_flux, grid,
+                                            flow.conc_moves, self.conc_limiter)
+            return conc, flow.conc_moves + 1
+
+        conc, moves = jax.lax.cond(flow.conc_steps > 0, move, lambda _: (state.conc, flow.conc_moves), None)
+        start = self.cycle_start(grid, state.evf.dtype)
+        flow = dataclasses.replace(flow, **{**start, "conc_moves": moves})
+        return dataclasses.replace(state, conc=conc, mechanics=flow)

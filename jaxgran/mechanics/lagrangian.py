@@ -46,6 +46,12 @@ class MechanicsState(eqx.Module):
         torque: per body, moment of its contact force about its centre [N m (per unit
             depth in 2D)], last step, ``(n_bodies,)``.
         gamma_dot: plastic shear rate per cell [1/s], last step (what transport sees).
+        conc_flux: with the sub-cycled concentration transport, per axis the material flux
+            through every face [-] (cell-volume fractions) summed over the remap steps since
+            the concentrations last moved (None otherwise); the concentrations refer to the
+            material amount ``m + sum_a div(conc_flux[a])`` until they move.
+        conc_steps: remap steps since the concentrations last moved (int).
+        conc_moves: how many times they have moved (int; its parity picks the sweep order).
     """
 
     vel: jnp.ndarray
@@ -55,6 +61,9 @@ class MechanicsState(eqx.Module):
     force: jnp.ndarray = None
     torque: jnp.ndarray = None
     gamma_dot: jnp.ndarray = None
+    conc_flux: tuple = None
+    conc_steps: jnp.ndarray = None
+    conc_moves: jnp.ndarray = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> MechanicsState:

@@ -34,13 +34,15 @@ def setup(scene, params):
 
 
 def _advance(scene, state, params, kin, n_saves: int, steps: int, dt: float):
-    """``n_saves`` save intervals of ``steps`` steps each; the body of one interval is
-    checkpointed, so reverse-mode memory grows with saves, not steps."""
+    """``n_saves`` save intervals of ``steps`` steps each, each closed by the motion's
+    ``complete``; the body of one interval is checkpointed, so reverse-mode memory grows with
+    saves, not steps."""
     step = compose(scene)
 
     @jax.checkpoint
     def interval(s, _):
         s, _ = jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=steps)
+        s = scene.motion.complete(s, scene.grid)  # saves (and resumes) see agreeing fields
         return s, (s.t, s.evf, s.conc, s.substep_ratio, s.mechanics)
 
     return jax.lax.scan(interval, state, None, length=n_saves)

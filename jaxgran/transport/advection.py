@@ -25,7 +25,10 @@ from ..core.substeps import n_substeps, substep
 def limited_slope(d_up, d_down, limiter: str):
     """Limited slope from the upwind-side and downwind-side differences (Sweby 1984 region).
 
-    ``limiter`` is one of ``upwind`` (zero slope), ``minmod``, ``vanleer``, ``superbee``.
+    ``limiter`` is one of ``upwind`` (zero slope), ``minmod``, ``vanleer``, ``mc`` (monotonised
+    central, van Leer 1977), ``superbee``. Each is symmetric in its two arguments and at most
+    twice the smaller difference, so a cell's reconstruction ``c +- slope / 2`` stays within its
+    neighbours' range.
     """
     same = d_up * d_down > 0
     if limiter == "upwind":
@@ -35,6 +38,10 @@ def limited_slope(d_up, d_down, limiter: str):
     if limiter == "vanleer":
         s = d_up + d_down
         return jnp.where(same, 2.0 * d_up * d_down / jnp.where(same, s, 1.0), 0.0)
+    if limiter == "mc":
+        a, b = jnp.abs(d_up), jnp.abs(d_down)
+        mag = jnp.minimum(jnp.minimum(2 * a, 2 * b), 0.5 * (a + b))
+        return jnp.where(same, jnp.sign(d_up) * mag, 0.0)
     if limiter == "superbee":
         a, b = jnp.abs(d_up), jnp.abs(d_down)
         mag = jnp.maximum(jnp.minimum(2 * a, b), jnp.minimum(a, 2 * b))
@@ -124,3 +131,93 @@ def convection(evf, conc, kin, grid, dt, parity, *, limiter: str, cfl: float, di
 
     evf, conc = substep(update, (evf, conc), dt, n, max_substeps)
     return evf, conc, ratio
+
+
+def _in_order(make, parity, dim: int, operand):
+    """``make(order)(operand)`` with the axes swept forwards for an even ``parity`` (an int,
+    traced or not) and backwards for an odd one."""
+    axes = tuple(range(dim))
+    if dim == 1:
+        return make(axes)(operand)
+    return jax.lax.cond(parity % 2 == 0, make(axes), make(axes[::-1]), operand)
+
+
+def _outflow(flux, grid, axis: int):
+    """Material leaving every cell through its two faces normal to ``axis`` (cell shape)."""
+    n = grid.shape[axis]
+    return (jnp.maximum(stencils.take(flux, grid, axis, 1, n), 0.0)
+            + jnp.maximum(-stencils.take(flux, grid, axis, 0, n), 0.0))
+
+
+def outflow_ratio(m, fluxes, grid, parity):
+    """Largest share of a cell's material that leaves it within one directional sweep when the
+    per-axis material fluxes ``fluxes`` [-] (cell-volume fractions, face shapes, positive
+    towards +axis) are applied to ``m`` [-] in the order :func:`flux_sweeps` uses for
+    ``parity``: the material Courant number of those fluxes. Infinite where material would
+    leave an empty cell. :func:`flux_sweeps` keeps the concentrations a convex combination of
+    their old values while this is at most 1."""
+
+    def make(order):
+        def go(m_):
+            worst = jnp.zeros((), m_.dtype)
+            for a in order:
+                out = _outflow(fluxes[a], grid, a)
+                has = m_ > 0
+                r = jnp.where(has, out / jnp.where(has, m_, 1.0), jnp.where(out > 0, jnp.inf, 0.0))
+                worst = jnp.maximum(worst, jnp.max(r))
+                m_ = m_ - stencils.divergence(fluxes[a], grid, a)
+            return worst
+        return go
+
+    return _in_order(make, parity, grid.dim, m)
+
+
+def _flux_face_values(c, amount, flux, grid, axis: int, limiter: str):
+    """Upwind-biased MUSCL value of ``c`` on the faces normal to ``axis`` for a material flux
+    ``flux``: the upwind cell's value plus ``(1 - nu) / 2`` of its limited slope, with
+    ``nu = |flux| / amount`` the share of the upwind cell's material that crosses the face. It
+    is the mean of the cell's linear reconstruction over the slab that leaves, so what stays in
+    the cell is the mean over the slab in between (Sweby's form with the velocity Courant
+    number replaced by the material one, which is what the fluxes hold)."""
+    left2, left, right, right2 = stencils.face_neighbours(c, grid, axis, width=2)
+    m_lo, m_hi = stencils.face_neighbours(amount, grid, axis)
+    pos = flux >= 0
+    up, down, upup = jnp.where(pos, left, right), jnp.where(pos, right, left), jnp.where(pos, left2, right2)
+    m_up = jnp.where(pos, m_lo, m_hi)
+    has = m_up > 0
+    nu = jnp.clip(jnp.where(has, jnp.abs(flux) / jnp.where(has, m_up, 1.0), 0.0), 0.0, 1.0)
+    return up + 0.5 * (1.0 - nu) * limited_slope(up - upup, down - up, limiter)
+
+
+@jax.named_call
+def flux_sweeps(m, conc, fluxes, grid, parity, limiter: str):
+    """Advance the species amounts ``s = c m`` by given per-axis material fluxes.
+
+    Args:
+        m: material amount per cell [-] (cell-volume fraction) the concentrations refer to.
+        conc: concentrations ``(k, *shape)`` [-].
+        fluxes: per axis, the material flux through every face [-] (cell-volume fractions,
+            positive towards +axis), e.g. summed over many remap steps, so that
+            ``m_new = m - sum_a div(fluxes[a])``.
+        parity: sweep order, as in :func:`outflow_ratio`; limiter: for the face values of ``c``.
+
+    One directional sweep per axis: the intermediate material amounts follow from the fluxes,
+    the species move with each face's flux times :func:`_flux_face_values` of ``c``. Species are
+    conserved to round-off; where :func:`outflow_ratio` is at most 1, the new ``c`` is a convex
+    combination of the old values around it (in [0, 1] without clipping) and a uniform ``c``
+    stays uniform. Returns (the material amount after the fluxes, conc).
+    """
+    tiny = 1e3 * jnp.finfo(m.dtype).eps  # the keep threshold of :func:`sweep`
+
+    def make(order):
+        def go(carry):
+            m_, c_ = carry
+            for a in order:
+                f = fluxes[a]
+                spec = m_ * c_ - stencils.divergence(f * _flux_face_values(c_, m_, f, grid, a, limiter), grid, a)
+                m_ = m_ - stencils.divergence(f, grid, a)
+                c_ = stencils.ratio_or_keep(spec, m_, c_, tiny)
+            return m_, c_
+        return go
+
+    return _in_order(make, parity, grid.dim, (m, conc))
