@@ -36,7 +36,11 @@ def test_mass_and_momentum_conserved_nodal_mass_consistent(periodic):
                 vel = vel.at[tuple(idx) + (a,)].set(0.0)
     fields = _random((3,) + grid.shape, 2)
     dt = 0.004  # Courant <= 0.2
-    new_vel, new_evf, new_fields = remap_step(vel, evf, fields, grid, dt, RHO, 0)
+    new_vel, new_evf, new_fields, fluxes = remap_step(vel, evf, fields, grid, dt, RHO, 0)
+    # the returned material fluxes are the ones evf moved with (what sub-cycled transport sums)
+    from jaxgran.core.stencils import divergence
+    np.testing.assert_allclose(np.asarray(evf - sum(divergence(f, grid, a) for a, f in enumerate(fluxes))),
+                               np.asarray(new_evf), atol=1e-14)
 
     def distinct(x):
         for a, p in enumerate(periodic):
@@ -62,7 +66,7 @@ def test_uniform_translation_keeps_velocity_and_matches_cell_remap():
     evf = _random(grid.shape, 3, 0.0, 1.0)
     fields = _random((2,) + grid.shape, 4)
     dt = 0.005
-    new_vel, new_evf, new_fields = remap_step(vel, evf, fields, grid, dt, RHO, 0)
+    new_vel, new_evf, new_fields, _ = remap_step(vel, evf, fields, grid, dt, RHO, 0)
     np.testing.assert_allclose(new_vel[new_vel[..., 0] != 0], vel[new_vel[..., 0] != 0], rtol=1e-12)
     kin = Kinematics(tuple(face_velocities(vel, grid)), jnp.zeros(grid.shape), jnp.zeros(grid.shape, bool))
     e, c, _ = advection.convection(evf, fields, kin, grid, dt, 0, limiter="vanleer", cfl=0.5,

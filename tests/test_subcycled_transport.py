@@ -101,7 +101,8 @@ def test_moving_every_step_is_the_every_step_remap_to_first_order_in_the_courant
     scene = _drum(field_limiter="mc", conc_transport="subcycled", conc_courant=1e-30, conc_limiter="mc")
     sub = jg.simulate(scene, params, t_end, t_end, progress=False)
     assert int(sub.final.mechanics.conc_moves) >= int(sub.final.step)  # moved every step
-    np.testing.assert_array_equal(np.asarray(sub.mechanics.m), np.asarray(every.mechanics.m))
+    # the same mechanics (to round-off: XLA fuses the remap of fewer fields differently)
+    np.testing.assert_allclose(np.asarray(sub.mechanics.m), np.asarray(every.mechanics.m), atol=1e-13)
     c0, ce, cs = (np.asarray(x) for x in (every.conc[0], every.conc[-1], sub.conc[-1]))
     changed = np.abs(ce - c0).max()
     assert changed > 0.1
