@@ -67,14 +67,14 @@ def follow(exp, dx, spun, revs):
         rev = (np.asarray(traj.t) - float(traj.t[0])) / PERIOD
         m, c = np.asarray(traj.mechanics.m), np.asarray(traj.conc)
         species = (m[:, None] * c).sum(axis=(2, 3))
-        final = traj.final.mechanics
+        moves = traj.final.mechanics.conc_moves  # None: every step
         steps = int(traj.final.step) - int(spun.step)
         rows[option] = {
             "M": {f"{n}": float(M[int(np.argmin(np.abs(rev - n)))]) for n in range(1, int(revs) + 1)},
             "wall_s_per_rev": wall / revs, "rev": rev, "M_t": M,
             "species_error": float(np.abs(species / species[0] - 1).max()),
             "c_min": float(c.min()), "c_max": float(c.max()),
-            "steps_per_move": (steps / max(int(final.conc_moves), 1)) if final.conc_moves is not None else 1.0,
+            "steps_per_move": 1.0 if moves is None else steps / max(int(moves), 1),
         }
         log(f"[c1] {label}: M {rows[option]['M']}, {wall / revs:.1f} s/rev")
     return rows

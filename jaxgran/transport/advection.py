@@ -214,7 +214,8 @@ def flux_sweeps(m, conc, fluxes, grid, parity, limiter: str):
             m_, c_ = carry
             for a in order:
                 f = fluxes[a]
-                spec = m_ * c_ - stencils.divergence(f * _flux_face_values(c_, m_, f, grid, a, limiter), grid, a)
+                face = _flux_face_values(c_, m_, f, grid, a, limiter)
+                spec = m_ * c_ - stencils.divergence(f * face, grid, a)
                 m_ = m_ - stencils.divergence(f, grid, a)
                 c_ = stencils.ratio_or_keep(spec, m_, c_, tiny)
             return m_, c_
