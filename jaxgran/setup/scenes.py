@@ -14,13 +14,13 @@ import jax.numpy as jnp
 from ..core.errors import ParameterError, is_number, require
 from ..core.grid import Grid
 from ..core.motion import Motion
+from ..core.params import Params
 from ..core.scheme import EFFECTS, Scheme
 from ..geometry.rigid import MovingBody, RigidMotion
 from ..geometry.shapes import Box, Circle, Complement, Intersection, RoundedBox, Union
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
 from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
-from ..core.params import Params
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 
 PRECISIONS = ("float32", "float64")
