@@ -14,6 +14,10 @@ every-step remap's limiter in this scene) on dx = 5 and 3.5 mm (and 2.5 mm in th
 mode), with the wall time per revolution (compilation included) and, sub-cycled, the mean
 number of mechanics steps per concentration move. The mechanics do not depend on the
 option, so each mesh spins up once (every-step) and every option continues from that state.
+Beside them, the row ``tracers_no_diffusion``: passive tracers (as many as the DEM's grains)
+carried by the velocity averaged over half a revolution after the spin-up, binned as the DEM
+bins its particles (``jaxgran.analysis.tracers``): the mixing the flow's stretching alone
+shows, with no diffusion at all; what an Eulerian row adds above it is numerical.
 
 Run:  python experiments/c1_numerical_mixing.py [--quick] [--out DIR]
 Writes DIR/c1_numerical_mixing/result.json, numerical_mixing.png and one HDF5 run per row;
@@ -29,6 +33,8 @@ import numpy as np
 from common import PRECISION, colour_left, dem_csv, dem_mixing_index, log, start
 
 import jaxgran as jg
+from jaxgran.analysis import tracers
+from jaxgran.io import plot
 from jaxgran.mechanics.lagrangian import stable_dt
 
 PERIOD = 4.0  # one revolution at 15 rpm [s]
@@ -40,6 +46,8 @@ OPTIONS = {  # row label -> GranularMechanics options
     "subcycled": {"conc_transport": "subcycled"},
     "subcycled_superbee": {"conc_transport": "subcycled", "conc_limiter": "superbee"},
 }
+DEM_GRAINS = 2136  # drum40's particles (about 35 per 5 mm bin of its 10 mm slab)
+RADIUS = 0.035  # drum radius [m]
 BUDGET = 0.64 / 3  # 1/3 of the DEM's M around P (5 mm) after 3 revolutions
 
 
@@ -48,6 +56,26 @@ def drum(dx: float, option: str):
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection", "diffusion"), dt=dt,
                            precision=PRECISION)
     return dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, **OPTIONS[option]))
+
+
+def tracer_floor(exp, dx, spun, revs, window=2.0, seed=0):
+    """M of passive tracers (no diffusion) carried by the velocity averaged over ``window`` [s]
+    after the spin-up: the mixing the flow's stretching alone shows on the DEM's bins, with
+    the DEM's ~35 particles per 5 mm bin (``shared/dem/drum40``: 2136 grains)."""
+    scene = drum(dx, "every_step")
+    avg = exp.simulate(f"averaging dx={1e3 * dx:g}mm", scene, PARAMS, window, 0.05, initial_state=spun)
+    vel = np.asarray(avg.mechanics.vel[1:]).mean(0)
+    rng = np.random.default_rng(seed)
+    pts = tracers.seed(np.asarray(avg.evf[-1]), scene.grid, 64, rng)
+    pts = pts[rng.choice(len(pts), size=min(DEM_GRAINS, len(pts)), replace=False)]
+    red, out, dt = pts[:, 0] < 0, [pts], 2e-3
+    per_save = int(round(PERIOD / 4 / dt))
+    for _ in range(int(revs * 4)):
+        out.append(np.asarray(tracers.advect(out[-1], vel, scene.grid, dt, per_save, radius=RADIUS)))
+    M = tracers.binned_mixing_index(np.stack(out), red, 5e-3)
+    rev = np.arange(len(M)) / 4.0
+    return {"M": {f"{n}": float(M[4 * n]) for n in range(1, int(revs) + 1)}, "rev": rev, "M_t": M,
+            "wall_s_per_rev": float("nan"), "steps_per_move": float("nan"), "tracers": len(pts)}
 
 
 def follow(exp, dx, spun, revs):
@@ -92,6 +120,7 @@ def main():
         spun = exp.simulate(f"spin-up dx={1e3 * dx:g}mm", drum(dx, "every_step"), PARAMS,
                             spin_revs * PERIOD, spin_revs * PERIOD).final
         table[f"{1e3 * dx:g}"] = follow(exp, dx, spun, revs)
+        table[f"{1e3 * dx:g}"]["tracers_no_diffusion"] = tracer_floor(exp, dx, spun, revs)
         print_table(table)  # each mesh as it finishes (the finer ones take longest)
     figure(exp, table)
     exp.finish({"budget_M_3rev": BUDGET, "params": PARAMS_SET, "spin_up_rev": spin_revs, "table": table})
@@ -107,24 +136,14 @@ def print_table(table):
 
 
 def figure(exp, table):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for dx, rows in table.items():
-        for option, r in rows.items():
-            ax.plot(r["rev"], r["M_t"], ls="--" if option == "every_step" else "-",
-                    label=f"{option}, dx = {dx} mm")
+    curves = {f"{option}, dx = {dx} mm": (r["rev"], r["M_t"]) for dx, rows in table.items()
+              for option, r in rows.items()}
+    curves["budget (DEM / 3)"] = ([0.0, 3.0], [BUDGET, BUDGET])
     dem = dem_csv("drum40/drum40_mixing_extra.csv")
-    if dem is not None:
-        ax.plot(dem["revolutions"], dem["M_aroundP_5mm"], "k", lw=2, label="DEM drum40")
-    ax.axhline(BUDGET, color="grey", lw=0.8, ls=":", label="budget (DEM / 3)")
-    ax.set(xlabel="revolutions after colouring", ylabel="M around P (5 mm bins)",
-           title="numerical mixing, chi = 0 (coupled drum)")
-    ax.legend(fontsize=7)
-    fig.savefig(exp.path("numerical_mixing.png"), dpi=120, bbox_inches="tight")
+    reference = None if dem is None else ("DEM drum40", dem["revolutions"], dem["M_aroundP_5mm"])
+    plot.index_curves(exp.path("numerical_mixing.png"), curves, ylabel="M around P (5 mm bins)",
+                      xlabel="revolutions after colouring", reference=reference,
+                      title="numerical mixing, chi = 0 (coupled drum); tracers: no diffusion")
 
 
 if __name__ == "__main__":

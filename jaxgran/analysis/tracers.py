@@ -80,7 +80,7 @@ def binned_mixing_index(pts_t, red, h: float, min_count: int = 3):
     (unweighted over bins). ``pts_t``: positions ``(n_times, n, 2)`` [m]; ``red``: bool ``(n,)``."""
     red = np.asarray(red, float)
     P = red.mean()
-    sig = []
+    sigmas = []
     for pts in np.asarray(pts_t):
         ij = np.floor(pts / h + 1e-9).astype(int)
         keys, inverse = np.unique(ij, axis=0, return_inverse=True)
@@ -88,6 +88,6 @@ def binned_mixing_index(pts_t, red, h: float, min_count: int = 3):
         count = np.bincount(inverse, minlength=len(keys))
         frac = np.bincount(inverse, weights=red, minlength=len(keys)) / np.maximum(count, 1)
         ok = count >= min_count
-        sig.append(np.sqrt(np.mean((frac[ok] - P) ** 2)))
-    sig = np.asarray(sig)
+        sigmas.append(np.sqrt(np.mean((frac[ok] - P) ** 2)))
+    sig = np.asarray(sigmas)
     return 1.0 - sig / sig[0]

@@ -48,7 +48,11 @@ BODY_CONTACTS = ("coulomb", "stick")
 def _pending_source(flow: MechanicsState):
     """The material amount the concentrations refer to, ``m + sum_a div(conc_flux[a])``: the
     fluxes (face shape, one more entry along their axis) have not moved them yet."""
-    return flow.m + sum(jnp.diff(f, axis=a) for a, f in enumerate(flow.conc_flux))
+    assert flow.m is not None and flow.conc_flux is not None  # the sub-cycled transport's state
+    out = flow.m
+    for a, f in enumerate(flow.conc_flux):
+        out = out + jnp.diff(f, axis=a)
+    return out
 
 
 @dataclass(frozen=True)
