@@ -11,11 +11,12 @@ from jaxgran import scenefile as sf
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("cahn_hilliard_box", "column_collapse", "drum", "prescribed_drum", "pulse", "sheared_layer",
-           "zalesak")
+           "silo", "two_blade_mixer", "zalesak")
 
 
 def test_every_builtin_scene_is_shipped_and_parses():
     assert tuple(sf.shipped()) == SHIPPED
+    assert set(SHIPPED) == set(sf.FACTORY_KEYS)  # every factory can be named in a scene file
     for name, path in sf.shipped().items():
         scene, params, run = sf.load_scene_file(path)
         assert scene.name == {"cahn_hilliard_box": "cahn_hilliard"}.get(name, name)

@@ -116,6 +116,24 @@ FACTORY_KEYS = {
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
     },
+    "silo": {
+        "width": Key("float", "m", "slot width between the walls"),
+        "height": Key("float", "m", "wall height"),
+        "fill_height": Key("float", "m", "height of the fill, 0 < fill_height <= height"),
+        "dx": Key("float", "m", "cell size (min(width, height) / dx >= 8)"),
+        "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
+        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
+    },
+    "two_blade_mixer": {
+        "diameter": Key("float", "m", "vessel inner diameter"),
+        "shaft": Key("float", "m", "shaft diameter"),
+        "blade_thickness": Key("float", "m", "blade thickness"),
+        "gap": Key("float", "m", "gap between the blade tips and the vessel wall"),
+        "dx": Key("float", "m", "cell size"),
+        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
+    },
 }
 
 PARAM_KEYS = {
