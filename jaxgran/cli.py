@@ -191,6 +191,23 @@ def _bench(args) -> dict:
     }
 
 
+def _mixing_rate_fit(fit, t, M) -> dict:
+    """The fit M = M0 + N0 exp(-k t) with its RMS residual, or why it is not reported: only a
+    fit whose plateau M0 lies in [0, 1.05] (an index below 1 plus a little noise) and whose
+    time constant 1/k falls within twice the run says something; a run too short to see the
+    plateau gives an M0 far above 1 (3.5 for the one-revolution demo)."""
+    import numpy as np
+
+    M0, N0, k = fit(t, M)
+    rms = float(np.sqrt(np.mean((M0 + N0 * np.exp(-k * (t - t[0])) - M) ** 2)))
+    span = float(t[-1] - t[0])
+    if 0.0 <= M0 <= 1.05 and k > 0 and 1.0 / k <= 2.0 * span:
+        return {"M0": round(float(M0), 4), "N0": round(float(N0), 4), "k_per_s": round(float(k), 4),
+                "rms": round(rms, 4)}
+    return {"reported": False, "why": f"not well posed on this run (M0 = {M0:.3g}, 1/k = {1 / k:.3g} s "
+            f"over {span:.3g} s): run longer to see the plateau"}
+
+
 def _demo(args) -> dict:
     """The embedded default scene: two colours mixing in a rolling drum (D = 0.07 m, 40 % fill,
     15 rpm, chi = 0.1, prescribed rolling flow), written to HDF5 and PNG."""
@@ -214,17 +231,18 @@ def _demo(args) -> dict:
     wall = time.perf_counter() - start
     M = np.asarray(jg.metrics.mixing_index(traj))
     t = np.asarray(traj.t)
-    M0, N0, k = jg.metrics.fit_mixing_rate(t, M)
+    rate_fit = _mixing_rate_fit(jg.metrics.fit_mixing_rate, t, M)
     figs = {
         "snapshots": plot.concentration_snapshots(os.path.join(args.out, "demo_snapshots.png"), traj),
         "mixing_index": plot.index_curves(os.path.join(args.out, "demo_mixing_index.png"),
                                           {"prescribed drum, chi = 0.1": (t, M)}),
     }
-    per_rev = {f"{r:g}": float(np.interp(r * 4.0, t, M)) for r in np.arange(0.5, revolutions + 0.25, 0.5)}
+    per_rev = {f"{r:g}": round(float(np.interp(r * 4.0, t, M)), 4)
+               for r in np.arange(0.5, revolutions + 0.25, 0.5)}
     return {
         "scene": "prescribed_drum", "grid": list(scene.grid.shape), "dx_m": scene.grid.dx,
         "t_end_s": t_end, "wall_s": round(wall, 2), "M_at_revolutions": per_rev,
-        "mixing_rate_fit": {"M0": M0, "N0": N0, "k_per_s": k}, "hdf5": h5, "figures": figs,
+        "mixing_rate_fit": rate_fit, "hdf5": h5, "figures": figs,
     }
 
 

@@ -273,3 +273,13 @@ def test_resume_of_a_missing_file_is_refused_and_version_prints(tmp_path, capsys
     (tmp_path / "file").write_text("x")
     code, result = _cli(capsys, "demo", "--out", str(tmp_path / "file"), "--quick", "--quiet")
     assert code == EXIT_INPUT and "--out" in result["error"]
+
+
+def test_mixing_rate_fit_is_reported_only_when_well_posed():
+    from jaxgran.cli import _mixing_rate_fit
+
+    t = np.linspace(0.0, 12.0, 121)
+    good = _mixing_rate_fit(jg.metrics.fit_mixing_rate, t, 0.9 - 0.9 * np.exp(-0.5 * t))
+    assert abs(good["M0"] - 0.9) < 1e-3 and abs(good["k_per_s"] - 0.5) < 1e-3 and good["rms"] < 1e-6
+    short = _mixing_rate_fit(jg.metrics.fit_mixing_rate, t[:30], 0.9 - 0.9 * np.exp(-0.02 * t[:30]))
+    assert short["reported"] is False and "run longer" in short["why"]

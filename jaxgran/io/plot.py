@@ -47,7 +47,9 @@ def concentration_maps(path, grid, panels: Mapping, solid=None, clabel: str = "c
 
     Args:
         grid: the :class:`jaxgran.Grid` (2D, or 3D drawn at its mid z-slice).
-        panels: title -> ``c`` or ``(c, evf)`` (cells with ``evf < 1e-3`` are left white).
+        panels: title -> ``c`` or ``(c, evf)``: a cell is shaded by its fill (opacity ``evf``,
+            so a thin spreading layer looks as thin as it is) and the ``evf = 1/2`` contour,
+            the material's surface, is drawn; cells with ``evf < 1e-3`` are left white.
         solid: boolean cell mask of walls and bodies, drawn grey with a black outline.
     """
     if grid.dim not in (2, 3):
@@ -68,8 +70,13 @@ def concentration_maps(path, grid, panels: Mapping, solid=None, clabel: str = "c
             hidden = np.zeros(c.shape, bool) if evf is None else _section(evf, grid.dim) < EMPTY
             if wall is not None:
                 hidden = hidden | wall
+            alpha = None if evf is None else np.clip(_section(evf, grid.dim), 0.0, 1.0).T
             image = ax.imshow(np.ma.masked_where(hidden, c).T, origin="lower", extent=extent,
-                              vmin=lo, vmax=hi, cmap="coolwarm", interpolation="nearest")
+                              vmin=lo, vmax=hi, cmap="coolwarm", interpolation="nearest", alpha=alpha)
+            if evf is not None:
+                xc, yc = (grid.axis_coords(a) for a in range(2))
+                ax.contour(xc, yc, _section(evf, grid.dim).T, levels=[0.5], colors="0.3",
+                           linewidths=0.6)
             if wall is not None:
                 ax.imshow(np.ma.masked_where(~wall, wall).T, origin="lower", extent=extent,
                           cmap="Greys", vmin=0, vmax=2.5, interpolation="nearest")
