@@ -230,3 +230,28 @@ def test_time_from_the_step_count_does_not_drift_in_float32():
     ten = loose_relaxation(m, 1e-5, 10.0, 5e-3, 0.5) ** 10
     np.testing.assert_allclose(np.asarray(one), np.asarray(ten), rtol=1e-6)
     assert float(one[2]) == 1.0 and float(one[3]) == 1.0
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_mu_i_drum_gradients_are_finite(precision):
+    """A drum of the rate-dependent friction material "mu_i" spinning for 300 mechanics steps:
+    finite, nonzero jax.grad of the final surface angle w.r.t. mu_s, mu_2, I_0 and the wall
+    friction mu, in float32 (the default precision) and float64; mass conserved to round-off."""
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), material="mu_i", precision=precision,
+                           params=jg.Params(E=1e5))
+    solid = scene.motion.solid(scene.grid)
+    t_end = 300 * scene.dt
+    base = jg.Params(E=1e5, rpm=30.0)
+
+    def angle(x):
+        p = base.replace(mu_s=x[0], mu_2=x[1], I_0=x[2], mu=x[3])
+        traj = jg.simulate_pure(scene, p, t_end, t_end)
+        return bed.repose_angle(traj.evf[-1], scene.grid, (-0.02125, 0.02625), solid), traj.mechanics.m
+
+    dtype = np.float32 if precision == "float32" else np.float64
+    x0 = np.asarray([base.mu_s, base.mu_2, base.I_0, base.mu], dtype)
+    (value, m), g = jax.jit(jax.value_and_grad(angle, has_aux=True))(x0)
+    assert np.isfinite(float(value)) and np.all(np.isfinite(np.asarray(g))), g
+    assert np.abs(np.asarray(g)).max() > 0
+    m = np.asarray(m, float)
+    assert abs(m[-1].sum() / m[0].sum() - 1) <= (1e-5 if precision == "float32" else 1e-12)
