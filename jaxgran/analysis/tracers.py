@@ -39,10 +39,9 @@ def nodal_velocity_at(vel_nodes: Float[Array, "nx ny 2"], grid: Grid, pts: Float
     return out
 
 
-@partial(jax.jit, static_argnames=("grid", "steps"))
-def advect(pts: Float[Array, "n 2"], vel_nodes: Float[Array, "nx ny 2"], grid: Grid, dt: float,
-           steps: int, center=(0.0, 0.0), radius: float = np.inf):
-    """Tracer positions ``(n, 2)`` [m] after ``steps`` RK4 steps of ``dt`` [s] in the steady
+def rk4_step(pts: Float[Array, "n 2"], vel_nodes: Float[Array, "nx ny 2"], grid: Grid, dt,
+             center=(0.0, 0.0), radius: float = np.inf):
+    """One classical RK4 step of ``dt`` [s] of tracer positions ``(n, 2)`` [m] in the steady
     nodal velocity field ``vel_nodes``. A tracer that the (time-averaged, so not exactly
     divergence-free) field carries beyond ``radius`` [m] of ``center`` is put back on that
     circle (the drum wall)."""
@@ -51,16 +50,23 @@ def advect(pts: Float[Array, "n 2"], vel_nodes: Float[Array, "nx ny 2"], grid: G
     def f(p):
         return nodal_velocity_at(vel_nodes, grid, p)
 
-    def wall(p):
-        r = jnp.linalg.norm(p - c, axis=1, keepdims=True)
-        return jnp.where(r > radius, c + (p - c) * radius / jnp.where(r > 0, r, 1.0), p)
+    k1 = f(pts)
+    k2 = f(pts + 0.5 * dt * k1)
+    k3 = f(pts + 0.5 * dt * k2)
+    k4 = f(pts + dt * k3)
+    p = pts + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    r = jnp.linalg.norm(p - c, axis=1, keepdims=True)
+    return jnp.where(r > radius, c + (p - c) * radius / jnp.where(r > 0, r, 1.0), p)
+
+
+@partial(jax.jit, static_argnames=("grid", "steps"))
+def advect(pts: Float[Array, "n 2"], vel_nodes: Float[Array, "nx ny 2"], grid: Grid, dt: float,
+           steps: int, center=(0.0, 0.0), radius: float = np.inf):
+    """Tracer positions ``(n, 2)`` [m] after ``steps`` :func:`rk4_step` steps of ``dt`` [s] in
+    the steady nodal velocity field ``vel_nodes`` (wall at ``radius`` [m] of ``center``)."""
 
     def step(p, _):
-        k1 = f(p)
-        k2 = f(p + 0.5 * dt * k1)
-        k3 = f(p + 0.5 * dt * k2)
-        k4 = f(p + dt * k3)
-        return wall(p + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)), None
+        return rk4_step(p, vel_nodes, grid, dt, center, radius), None
 
     return jax.lax.scan(step, pts, None, length=steps)[0]
 
