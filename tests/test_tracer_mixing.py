@@ -1,0 +1,131 @@
+"""Tracer concentration with a random walk (jaxgran.transport.tracer_mixing): diffusion law, Ito
+drift, the bed's reflecting edge, the chi = 0 limit, forward-mode derivatives, percolation flux."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxgran as jg
+from jaxgran.analysis import tracers
+from jaxgran.transport import tracer_mixing as tm
+
+BOX = jg.Grid((20, 20), 1e-3, origin=(-0.01, -0.01))
+
+
+def still_flow(gamma_dot, evf=None, radius=np.inf):
+    vel = jnp.zeros(BOX.node_shape + (2,))
+    evf = jnp.ones(BOX.shape) if evf is None else evf
+    return tm.FrozenFlow(vel, jnp.asarray(gamma_dot, float), evf, BOX, (0.0, 0.0), radius)
+
+
+def test_uniform_diffusion_spreads_with_variance_2Dt_per_axis():
+    """D = chi gamma_dot d_p^2 = 1e-5 m^2/s from a point for 0.05 s: variance 2 D t = 1e-6 m^2
+    per axis (sigma 1 mm, far from the walls); the sample variance of n tracers has relative
+    sampling error sqrt(2 / n) = 1 % at n = 20000, so 5 % is 5 sigma."""
+    flow = still_flow(jnp.full(BOX.shape, 10.0))
+    n, dt, steps = 20000, 5e-4, 100
+    pts = jnp.zeros((n, 2))
+    out = tm.run(pts, flow, jax.random.PRNGKey(0), dt, steps, 1, 1.0, 1e-3)[-1]
+    var = np.asarray(jnp.var(out, axis=0))
+    assert np.all(np.abs(var / (2 * 1e-5 * dt * steps) - 1) < 0.05), var
+
+
+def test_uniform_density_stays_uniform_where_D_varies():
+    """gamma_dot rising 10x across the box; without the Ito drift grad D the tracers would
+    collect where D is small. Uniform tracers after a diffusion length of several cells: the
+    counts in 5 strips across the gradient (and along it) stay within 4 binomial sigma."""
+    x = np.asarray(BOX.cell_centers()[0])
+    flow = still_flow(10.0 * (1.0 + 9.0 * (x + 0.01) / 0.02))
+    n = 40000
+    pts = jnp.asarray(np.random.default_rng(1).uniform(-0.01, 0.01, (n, 2)))
+    out = np.asarray(tm.run(pts, flow, jax.random.PRNGKey(1), 2e-4, 250, 1, 0.5, 1e-3)[-1])
+    # D from 5e-6 to 5e-5 m^2/s over 0.05 s: sqrt(2 D t) from 0.7 to 2.2 mm
+    sigma = np.sqrt(n * 0.2 * 0.8)
+    for axis in (0, 1):
+        counts = np.histogram(out[:, axis], bins=5, range=(-0.01, 0.01))[0]
+        assert np.all(np.abs(counts - n / 5) < 4 * sigma), (axis, counts)
+
+
+def test_reflecting_edge_keeps_every_tracer_in_the_bed():
+    """Bed = the lower half of a disc of radius 9 mm (evf 0 above y = 0): large random steps
+    (sqrt(2 D dt) ~ 0.6 mm) for 400 steps never leave it, and every tracer moved."""
+    x, y = (np.asarray(c) for c in BOX.cell_centers())
+    evf = jnp.asarray((y < 0).astype(float))
+    flow = still_flow(jnp.full(BOX.shape, 50.0), evf, radius=0.009)
+    pts = jnp.asarray(tm.seed_bed(flow, 2000, np.random.default_rng(2)))
+    traj = tm.run(pts, flow, jax.random.PRNGKey(2), 1e-3, 10, 40, 1.0, 2e-3)
+    inside = jax.vmap(lambda p: tm.inside_bed(flow, p))(traj)
+    assert bool(jnp.all(inside))
+    assert bool(jnp.all(jnp.linalg.norm(traj, axis=-1) <= 0.009))
+    assert bool(jnp.all(jnp.any(traj[-1] != traj[0], axis=-1)))
+
+
+def test_chi_zero_is_passive_rk4_advection():
+    """chi = 0: the tracer run is analysis.tracers.advect (same RK4 and wall) to round-off (the
+    two compile to differently fused code)."""
+    xn, yn = (np.asarray(c) for c in BOX.nodes())
+    vel = jnp.asarray(np.stack([-2.0 * yn + 0.5 * xn, 2.0 * xn - 0.5 * yn], -1))
+    flow = tm.FrozenFlow(vel, tm.shear_rate(vel, BOX), jnp.ones(BOX.shape), BOX, (0.0, 0.0), 0.009)
+    pts = jnp.asarray(np.random.default_rng(3).uniform(-0.006, 0.006, (500, 2)))
+    ours = tm.run(pts, flow, jax.random.PRNGKey(3), 0.01, 30, 1, 0.0, 2e-3)[-1]
+    ref = tracers.advect(pts, vel, BOX, 0.01, 30, (0.0, 0.0), 0.009)
+    assert float(jnp.max(jnp.abs(ours - ref))) < 1e-15
+
+
+def test_shear_rate_of_simple_shear_and_rotation():
+    """u = (g y, 0): gamma_dot = g; rigid rotation: 0."""
+    xn, yn = (np.asarray(c) for c in BOX.nodes())
+    shear = jnp.asarray(np.stack([3.0 * yn, 0 * yn], -1))
+    rot = jnp.asarray(np.stack([-yn, xn], -1))
+    assert np.allclose(tm.shear_rate(shear, BOX), 3.0, rtol=1e-12)
+    assert np.allclose(tm.shear_rate(rot, BOX), 0.0, atol=1e-12)
+
+
+def test_forward_derivative_of_soft_M_matches_central_difference():
+    """Simple shear with D = chi g d_p^2, tracers coloured x < 0, soft M on 2 mm bins after
+    40 steps: jax.jvp in chi equals the central difference with the same noise (1e-4)."""
+    xn, yn = (np.asarray(c) for c in BOX.nodes())
+    vel = jnp.asarray(np.stack([20.0 * yn, 0 * yn], -1))
+    flow = tm.FrozenFlow(vel, tm.shear_rate(vel, BOX), jnp.ones(BOX.shape), BOX)
+    pts = jnp.asarray(np.random.default_rng(4).uniform(-0.004, 0.004, (3000, 2)))
+    red = pts[:, 0] < 0
+
+    def M_end(chi):
+        traj = tm.run(pts, flow, jax.random.PRNGKey(4), 2e-3, 10, 4, chi, 1e-3)
+        return tm.soft_mixing_index(traj, red, h=2e-3, edge=2e-3, n_bins=10)[-1]
+
+    chi, eps = 0.3, 1e-5
+    value, tangent = jax.jvp(M_end, (chi,), (1.0,))
+    fd = (M_end(chi + eps) - M_end(chi - eps)) / (2 * eps)
+    assert float(value) > 0.05
+    assert abs(float(tangent) / float(fd) - 1) < 1e-4, (tangent, fd)
+
+
+def test_percolation_has_zero_net_volume_flux():
+    """Bidisperse tracers (volumes 1 and 8) on a random shear-rate field: sum volume * w = 0 to
+    round-off; small tracers move down (w <= 0), large ones up (w >= 0)."""
+    rng = np.random.default_rng(5)
+    flow = still_flow(jnp.asarray(rng.uniform(0, 20, BOX.shape)))
+    n = 3000
+    pts = jnp.asarray(rng.uniform(-0.0095, 0.0095, (n, 2)))
+    small = jnp.asarray(rng.uniform(size=n) < 0.9)
+    vol = jnp.where(small, 1.0, 8.0)
+    w = tm.percolation_velocity(flow, pts, small, vol, 1e-3)
+    assert abs(float(jnp.sum(vol * w))) < 1e-12 * float(jnp.sum(vol * jnp.abs(w)))
+    assert bool(jnp.all(jnp.where(small, w <= 0, w >= 0)))
+    assert float(jnp.sum(jnp.abs(w))) > 0
+
+
+def test_soft_index_with_narrow_edges_approaches_the_hard_bins():
+    """Soft bins with edge 1e-9 m are the hard bins: M and I equal the DEM-like hard indices."""
+    rng = np.random.default_rng(6)
+    pts_t = jnp.asarray(rng.uniform(-0.02, 0.02, (3, 4000, 2)))
+    red = np.asarray(pts_t[0, :, 0] < 0.003)
+    hard = tm.hard_mixing_index(pts_t, red, 5e-3)
+    soft = tm.soft_mixing_index(pts_t, red, 5e-3, edge=1e-9, n_bins=10)
+    assert np.allclose(hard, soft, atol=1e-9)
+    small = rng.uniform(size=4000) < 0.9
+    vol = np.where(small, 1.0, 8.0)
+    hard_i = tm.hard_segregation_index(pts_t, small, vol, 5e-3)
+    soft_i = tm.soft_segregation_index(pts_t, jnp.asarray(small), jnp.asarray(vol), 5e-3, 1e-9, 10)
+    assert np.allclose(hard_i, soft_i, atol=1e-9)
