@@ -31,19 +31,19 @@ def test_uniform_diffusion_spreads_with_variance_2Dt_per_axis():
 
 
 def test_uniform_density_stays_uniform_where_D_varies():
-    """gamma_dot rising 10x across the box; without the Ito drift grad D the tracers would
-    collect where D is small. Uniform tracers after a diffusion length of several cells: the
-    counts in 5 strips across the gradient (and along it) stay within 4 binomial sigma."""
+    """gamma_dot = 10 (1 + 0.9 cos(2 pi x / 10 mm)) [1/s], D 20x larger on the crests than in
+    the troughs. Without the Ito drift grad D a uniform density would grow like
+    d rho / dt = rho lap(D), by about 30 % in the troughs (x = +-5 mm) over this run; with it,
+    the counts in 8 strips across (and 5 along) stay within 4 binomial sigma (5 %)."""
     x = np.asarray(BOX.cell_centers()[0])
-    flow = still_flow(10.0 * (1.0 + 9.0 * (x + 0.01) / 0.02))
+    flow = still_flow(10.0 * (1.0 + 0.9 * np.cos(2 * np.pi * x / 0.01)))
     n = 40000
     pts = jnp.asarray(np.random.default_rng(1).uniform(-0.01, 0.01, (n, 2)))
-    out = np.asarray(tm.run(pts, flow, jax.random.PRNGKey(1), 2e-4, 250, 1, 0.5, 1e-3)[-1])
-    # D from 5e-6 to 5e-5 m^2/s over 0.05 s: sqrt(2 D t) from 0.7 to 2.2 mm
-    sigma = np.sqrt(n * 0.2 * 0.8)
-    for axis in (0, 1):
-        counts = np.histogram(out[:, axis], bins=5, range=(-0.01, 0.01))[0]
-        assert np.all(np.abs(counts - n / 5) < 4 * sigma), (axis, counts)
+    out = np.asarray(tm.run(pts, flow, jax.random.PRNGKey(1), 2e-4, 250, 1, 2.0, 1e-3)[-1])
+    for axis, strips in ((0, 8), (1, 5)):
+        p = 1.0 / strips
+        counts = np.histogram(out[:, axis], bins=strips, range=(-0.01, 0.01))[0]
+        assert np.all(np.abs(counts - n * p) < 4 * np.sqrt(n * p * (1 - p))), (axis, counts)
 
 
 def test_reflecting_edge_keeps_every_tracer_in_the_bed():
