@@ -1,0 +1,228 @@
+"""C1d: chi (and l_seg) fitted to the DEM with concentration carried by random-walk tracers on
+the computed drum flow, sampled as the DEM's particles are.
+
+Why tracers: at dx = 3.5 mm the Eulerian remap of a colour field with chi = 0 already mixes
+faster than the DEM (its numerical diffusion), so a chi fitted through it measures the scheme.
+Tracers (jaxgran.transport.tracer_mixing) have no numerical diffusion; binned on the DEM's 5 mm
+bins with the DEM's particle density they carry its finite-sample variance.
+
+Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, fill 0.4, E = 1e5 Pa, phi = 25 deg, mu = 0.3,
+rho = 930, d_p = 2 mm) at dx = 3.5 mm, one revolution to steady rolling, the flow frozen as its
+mean over the next half revolution (velocity, shear rate of the mean velocity, evf). Tracers:
+uniform over the bed (evf >= 1/2), as many per area as the DEM has particles (2136 in
+0.4 pi R^2 for drum40; 2317 small + 273 large for seg40), tracer step 0.01 s (RK4 advection +
+random walk), saves every 0.05 s (the DEM's dumps).
+
+(a) drum40, coloured x < 0: M around P on hard 5 mm bins (the DEM's definition) for chi = 0 (the
+flow's own stretching: the floor) and a chi scan. (b) chi fitted to the DEM's M_aroundP_5mm over 3
+revolutions: optax Adam on log chi, forward mode (jax.jvp through the tracer run), the same
+noise at every chi (common random numbers), on the soft-binned M (bin edges ramped over 1 mm,
+so M is differentiable in the positions; it approaches the hard bins as the ramp narrows). The
+fitted chi is reported with the RMSE of the hard-binned M. (c) seg40: a random bidisperse
+mixture (volumes 1 : 8) on the same frozen flow, chi fixed at (b)'s value, l_seg fitted the same
+way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
+bin, cbar the mean over bins). The random mixture's I (the finite-sample floor the DEM starts
+from, 0.30) is checked against the DEM's first value; both curves start there.
+
+Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR]
+Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
+scan.png (M vs t for the chi scan), loss_chi.png (loss vs log10 chi, scan and Adam path),
+fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40).
+"""
+
+from __future__ import annotations
+
+import time
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from common import PRECISION, dem_csv, log, start
+
+import jaxgran as jg
+from jaxgran.io import plot
+from jaxgran.mechanics.lagrangian import stable_dt
+from jaxgran.transport import tracer_mixing as tm
+
+PERIOD = 4.0  # [s] at 15 rpm
+RADIUS = 0.035  # [m]
+PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, fill=0.4, d_p=2e-3)
+DEM_BED_AREA = 0.4 * np.pi * RADIUS**2  # [m^2], the DEM's 40 % fill
+N_DRUM40, N_SMALL, N_LARGE = 2136, 2317, 273
+DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
+H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
+CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
+LSEG_SCAN = (0.0, 3e-5, 1e-4, 3e-4, 1e-3)
+
+
+def flow_run(exp, dx):
+    dt = 0.9 * float(stable_dt(PARAMS.E, PARAMS.nu, PARAMS.rho, dx, 0.5))
+    scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), dt=dt, precision=PRECISION)
+    traj = exp.simulate("flow", scene, PARAMS, 1.5 * PERIOD, 0.05, h5="flow.h5")
+    return tm.frozen_flow(traj, 0.5 * PERIOD, radius=RADIUS)
+
+
+def at_rev(t, y, revs):
+    return {str(n): float(np.interp(n * PERIOD, t, y)) for n in revs}
+
+
+def rmse(a, b) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def adam_forward(loss, x0: float, steps: int, lr: float):
+    """Adam on a scalar x with d loss / dx by jax.jvp (forward mode). Returns the history."""
+    value_and_slope = jax.jit(lambda x: jax.jvp(loss, (x,), (jnp.ones_like(x),)))
+    opt = optax.adam(lr)
+    x = jnp.asarray(x0, jnp.float64)
+    state = opt.init(x)
+    xs, losses, slopes = [], [], []
+    t = time.perf_counter()
+    for _ in range(steps):
+        v, g = value_and_slope(x)
+        xs.append(float(x))
+        losses.append(float(v))
+        slopes.append(float(g))
+        update, state = opt.update(g, state)
+        x = optax.apply_updates(x, update)
+    return {"x": xs, "loss": losses, "slope": slopes, "x_final": float(x),
+            "wall_s": time.perf_counter() - t}
+
+
+def drum40(exp, flow, n_saves, fit_steps):
+    dem = dem_csv("drum40/drum40_mixing_extra.csv")
+    n = int(round(N_DRUM40 * tm.bed_area(flow) / DEM_BED_AREA))
+    pts = jnp.asarray(tm.seed_bed(flow, n, np.random.default_rng(0)))
+    red = np.asarray(pts[:, 0] < 0)
+    key = jax.random.PRNGKey(0)
+    t = np.arange(n_saves + 1) * DT * PER_SAVE
+    M_dem = np.interp(t, dem["t_since_colour_s"], dem["M_aroundP_5mm"])
+    revs = [r for r in (1, 2, 3) if r * PERIOD <= t[-1] + 1e-9]
+    traj_of = jax.jit(lambda chi: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, PARAMS.d_p))
+
+    def soft_M(chi):
+        return tm.soft_mixing_index(traj_of(chi), red, H, EDGE)
+
+    scan, curves = {}, {}
+    for chi in CHI_SCAN:
+        traj = traj_of(chi)
+        M_hard = tm.hard_mixing_index(np.asarray(traj), red, H)
+        M_soft = np.asarray(tm.soft_mixing_index(traj, red, H, EDGE))
+        scan[f"{chi:g}"] = {"M_hard_at_rev": at_rev(t, M_hard, revs), "rmse_hard": rmse(M_hard, M_dem),
+                            "loss_soft": float(np.mean((M_soft - M_dem) ** 2)),
+                            "in_bed_end": float(np.mean(np.asarray(tm.inside_bed(flow, traj[-1]))))}
+        curves[f"chi = {chi:g}"] = (t / PERIOD, M_hard)
+        log(f"[c1d] chi {chi:g}: M hard {scan[f'{chi:g}']['M_hard_at_rev']}, RMSE {scan[f'{chi:g}']['rmse_hard']:.4f}")
+
+    def loss(log_chi):
+        return jnp.mean((soft_M(jnp.exp(log_chi)) - M_dem) ** 2)
+
+    hist = adam_forward(loss, np.log(0.1), fit_steps, 0.15)
+    chi_fit = float(np.exp(hist["x_final"]))
+    M_fit = tm.hard_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
+    fit = {"chi": chi_fit, "rmse_hard": rmse(M_fit, M_dem),
+           "rmse_soft": float(np.sqrt(loss(jnp.log(chi_fit)))), "iterations": fit_steps,
+           "wall_s": hist["wall_s"], "M_hard_at_rev": at_rev(t, M_fit, revs),
+           "chi_history": np.exp(hist["x"]), "loss_history": hist["loss"], "slope_history": hist["slope"]}
+    log(f"[c1d] chi fit {chi_fit:.4g}, RMSE hard {fit['rmse_hard']:.4f}, {hist['wall_s']:.1f} s")
+
+    plot.index_curves(exp.path("scan.png"), curves, ylabel="M around P, 5 mm bins (tracers, hard bins)",
+                      xlabel="revolutions after colouring",
+                      reference=("DEM drum40", dem["revolutions"], dem["M_aroundP_5mm"]),
+                      title="C1d: tracer M for a chi scan (chi = 0: the floor)")
+    chis = np.array([c for c in CHI_SCAN if c > 0])
+    plot.profile(exp.path("loss_chi.png"), None,
+                 {"scan (soft-bin loss)": (np.log10(chis), [scan[f"{c:g}"]["loss_soft"] for c in chis]),
+                  "scan (hard-bin MSE)": (np.log10(chis), [scan[f"{c:g}"]["rmse_hard"] ** 2 for c in chis]),
+                  "Adam path": (np.log10(fit["chi_history"]), hist["loss"])},
+                 xlabel="log10 chi", ylabel="mean squared error of M vs DEM",
+                 title="C1d: loss vs chi, and the forward-mode Adam path")
+    plot.index_curves(exp.path("fit.png"),
+                      {f"tracers, chi = {chi_fit:.3g} (fit)": (t / PERIOD, M_fit),
+                       "tracers, chi = 0 (floor)": curves["chi = 0"]},
+                      ylabel="M around P, 5 mm bins", xlabel="revolutions after colouring",
+                      reference=("DEM drum40", dem["revolutions"], dem["M_aroundP_5mm"]),
+                      title="C1d: fitted tracer M vs DEM drum40")
+    dem_rev = at_rev(dem["t_since_colour_s"], dem["M_aroundP_5mm"], revs)
+    return {"n_tracers": n, "dem_M_at_rev": dem_rev, "scan": scan, "fit": fit}, (t, M_fit, M_dem)
+
+
+def seg40(exp, flow, chi, n_saves, fit_steps):
+    dem = dem_csv("seg40/seg40_segregation.csv")
+    scale = tm.bed_area(flow) / DEM_BED_AREA
+    ns, nl = int(round(N_SMALL * scale)), int(round(N_LARGE * scale))
+    pts = jnp.asarray(tm.seed_bed(flow, ns + nl, np.random.default_rng(1)))
+    small = np.zeros(ns + nl, bool)
+    small[np.random.default_rng(2).permutation(ns + nl)[:ns]] = True
+    vol = np.where(small, 1.0, 8.0)  # (d / 2 mm)^3
+    small_j, vol_j = jnp.asarray(small), jnp.asarray(vol)
+    key = jax.random.PRNGKey(1)
+    t = np.arange(n_saves + 1) * DT * PER_SAVE
+    I_dem = np.interp(t, dem["t_s"], dem["I_5mm"])
+    revs = [r for r in (1, 2, 3, 4) if r * PERIOD <= t[-1] + 1e-9]
+    traj_of = jax.jit(lambda l_seg: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, PARAMS.d_p,
+                                            l_seg, small_j, vol_j))
+    I_random = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
+    scan, curves = {}, {}
+    for l_seg in LSEG_SCAN:
+        traj = traj_of(l_seg)
+        I_hard = tm.hard_segregation_index(np.asarray(traj), small, vol, H)
+        I_soft = np.asarray(tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE))
+        scan[f"{l_seg:g}"] = {"I_hard_at_rev": at_rev(t, I_hard, revs), "rmse_hard": rmse(I_hard, I_dem),
+                              "loss_soft": float(np.mean((I_soft - I_dem) ** 2))}
+        curves[f"l_seg = {l_seg * 1e3:g} mm"] = (t / PERIOD, I_hard)
+        log(f"[c1d] l_seg {l_seg:g}: I {scan[f'{l_seg:g}']['I_hard_at_rev']}")
+
+    def loss(log_l):
+        traj = traj_of(jnp.exp(log_l))
+        return jnp.mean((tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE) - I_dem) ** 2)
+
+    hist = adam_forward(loss, np.log(1e-4), fit_steps, 0.15)
+    l_fit = float(np.exp(hist["x_final"]))
+    I_fit = tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H)
+    curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
+    plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, hard bins)",
+                      xlabel="revolutions", reference=("DEM seg40", dem["revolutions"], dem["I_5mm"]),
+                      title=f"C1d: seg40 tracers (chi = {chi:.3g})")
+    ls = np.array([v for v in LSEG_SCAN if v > 0])
+    plot.profile(exp.path("loss_lseg.png"), None,
+                 {"scan (soft-bin loss)": (np.log10(ls), [scan[f"{v:g}"]["loss_soft"] for v in ls]),
+                  "Adam path": (np.log10(np.exp(hist["x"])), hist["loss"])},
+                 xlabel="log10 l_seg [m]", ylabel="mean squared error of I vs DEM",
+                 title="C1d: seg40 loss vs l_seg")
+    fit = {"l_seg_m": l_fit, "rmse_hard": rmse(I_fit, I_dem), "iterations": fit_steps,
+           "wall_s": hist["wall_s"], "I_hard_at_rev": at_rev(t, I_fit, revs),
+           "l_seg_history": np.exp(hist["x"]), "loss_history": hist["loss"]}
+    log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}")
+    return {"n_small": ns, "n_large": nl, "chi": chi, "I_random_mixture": I_random,
+            "dem_I_t0": float(dem["I_5mm"][0]), "dem_I_at_rev": at_rev(dem["t_s"], dem["I_5mm"], revs),
+            "scan": scan, "fit": fit}, (t, I_fit, I_dem)
+
+
+def main():
+    exp = start(__file__, __doc__)
+    quick = exp.quick
+    dx = 5e-3 if quick else 3.5e-3
+    flow = flow_run(exp, dx)
+    res40, (t, M_fit, M_dem) = drum40(exp, flow, 80 if quick else 240, 4 if quick else 25)
+    res_seg, (ts, I_fit, I_dem) = seg40(exp, flow, res40["fit"]["chi"], 80 if quick else 320,
+                                        3 if quick else 15)
+    with h5py.File(exp.path("tracers.h5"), "w") as f:
+        for name, arr in (("drum40/t", t), ("drum40/M_fit", M_fit), ("drum40/M_dem", M_dem),
+                          ("seg40/t", ts), ("seg40/I_fit", I_fit), ("seg40/I_dem", I_dem)):
+            f[name] = arr
+    print(f"drum40: chi = 0 floor M at 1/2/3 rev {res40['scan']['0']['M_hard_at_rev']}, "
+          f"DEM {res40['dem_M_at_rev']}")
+    print(f"drum40: chi fit {res40['fit']['chi']:.4g}, RMSE {res40['fit']['rmse_hard']:.4f}, "
+          f"M {res40['fit']['M_hard_at_rev']}")
+    print(f"seg40: random-mixture I {res_seg['I_random_mixture']:.3f} (DEM t0 {res_seg['dem_I_t0']:.3f}); "
+          f"l_seg fit {res_seg['fit']['l_seg_m']:.3g} m, I {res_seg['fit']['I_hard_at_rev']}, "
+          f"DEM {res_seg['dem_I_at_rev']}")
+    exp.finish({"dx": dx, "params": PARAMS.to_dict(), "tracer_dt": DT, "bins_m": H, "soft_edge_m": EDGE,
+                "drum40": res40, "seg40": res_seg})
+
+
+if __name__ == "__main__":
+    main()
