@@ -114,7 +114,8 @@ def drum40(exp, flow, n_saves, fit_steps):
                             "loss_soft": float(np.mean((M_soft - M_dem) ** 2)),
                             "in_bed_end": float(np.mean(np.asarray(tm.inside_bed(flow, traj[-1]))))}
         curves[f"chi = {chi:g}"] = (t / PERIOD, M_hard)
-        log(f"[c1d] chi {chi:g}: M hard {scan[f'{chi:g}']['M_hard_at_rev']}, RMSE {scan[f'{chi:g}']['rmse_hard']:.4f}")
+        row = scan[f"{chi:g}"]
+        log(f"[c1d] chi {chi:g}: M hard {row['M_hard_at_rev']}, RMSE {row['rmse_hard']:.4f}")
 
     def loss(log_chi):
         return jnp.mean((soft_M(jnp.exp(log_chi)) - M_dem) ** 2)
