@@ -24,6 +24,13 @@ way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume f
 bin, cbar the mean over bins). The random mixture's I (the finite-sample floor the DEM starts
 from, 0.30) is checked against the DEM's first value; both curves start there.
 
+Measured (full run, 2 cores): floor M = 0.08 / 0.13 / 0.19 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 /
+0.64); chi = 0.37, RMSE 0.045 (the soft loss is flat to its noise over chi = 0.33-0.37, where the
+rejections and bin selections that flip with chi make it piecewise smooth). Poisson-placed point
+tracers give a random-mixture I of 0.40 on these bins, above the DEM's 0.30 (packed spheres have
+sub-Poisson counts per bin; point tracers have no excluded volume): the seg40 comparison is not
+yet like with like at t0; l_seg = 1.7 mm then fits I = 0.63 / 0.67 / 0.68 / 0.68.
+
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR]
 Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
 scan.png (M vs t for the chi scan), loss_chi.png (loss vs log10 chi, scan and Adam path),
@@ -54,7 +61,7 @@ N_DRUM40, N_SMALL, N_LARGE = 2136, 2317, 273
 DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
 H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
 CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
-LSEG_SCAN = (0.0, 3e-5, 1e-4, 3e-4, 1e-3)
+LSEG_SCAN = (0.0, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
 
 
 def flow_run(exp, dx):
@@ -73,9 +80,11 @@ def rmse(a, b) -> float:
 
 
 def adam_forward(loss, x0: float, steps: int, lr: float):
-    """Adam on a scalar x with d loss / dx by jax.jvp (forward mode). Returns the history."""
+    """Adam on a scalar x with d loss / dx by jax.jvp (forward mode), the step halving every 8
+    iterations (a constant step circles the minimum of this noisy, flat-bottomed loss).
+    Returns the history."""
     value_and_slope = jax.jit(lambda x: jax.jvp(loss, (x,), (jnp.ones_like(x),)))
-    opt = optax.adam(lr)
+    opt = optax.adam(optax.exponential_decay(lr, 8, 0.5))
     x = jnp.asarray(x0, jnp.float64)
     state = opt.init(x)
     xs, losses, slopes = [], [], []
@@ -120,7 +129,9 @@ def drum40(exp, flow, n_saves, fit_steps):
     def loss(log_chi):
         return jnp.mean((soft_M(jnp.exp(log_chi)) - M_dem) ** 2)
 
-    hist = adam_forward(loss, np.log(0.1), fit_steps, 0.15)
+    # start from the best scanned chi (the scan brackets the minimum; Adam refines it)
+    best = min((c for c in CHI_SCAN if c > 0), key=lambda c: scan[f"{c:g}"]["loss_soft"])
+    hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
     chi_fit = float(np.exp(hist["x_final"]))
     M_fit = tm.hard_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
     fit = {"chi": chi_fit, "rmse_hard": rmse(M_fit, M_dem),
@@ -180,7 +191,8 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
         traj = traj_of(jnp.exp(log_l))
         return jnp.mean((tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE) - I_dem) ** 2)
 
-    hist = adam_forward(loss, np.log(1e-4), fit_steps, 0.15)
+    best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["loss_soft"])
+    hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
     l_fit = float(np.exp(hist["x_final"]))
     I_fit = tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H)
     curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
