@@ -21,15 +21,18 @@ so M is differentiable in the positions; it approaches the hard bins as the ramp
 fitted chi is reported with the RMSE of the hard-binned M. (c) seg40: a random bidisperse
 mixture (volumes 1 : 8) on the same frozen flow, chi fixed at (b)'s value, l_seg fitted the same
 way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
-bin, cbar the mean over bins). The random mixture's I (the finite-sample floor the DEM starts
-from, 0.30) is checked against the DEM's first value; both curves start there.
+bin, cbar the mean over bins). Like with like: a random mixture of point tracers gives I = 0.40
+on these bins against the DEM's 0.30 (packed spheres have sub-Poisson counts per bin); sampling
+noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_r,DEM^2)) with
+I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
+start at the DEM's floor.
 
 Measured (full run, 2 cores): floor M = 0.08 / 0.13 / 0.19 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 /
 0.64); chi = 0.37, RMSE 0.045 (the soft loss is flat to its noise over chi = 0.33-0.37, where the
 rejections and bin selections that flip with chi make it piecewise smooth). Poisson-placed point
-tracers give a random-mixture I of 0.40 on these bins, above the DEM's 0.30 (packed spheres have
-sub-Poisson counts per bin; point tracers have no excluded volume): the seg40 comparison is not
-yet like with like at t0; l_seg = 1.7 mm then fits I = 0.63 / 0.67 / 0.68 / 0.68.
+tracers give a random-mixture I of 0.40 on these bins, above the DEM's 0.30; without the
+correction above l_seg = 1.7 mm fitted I = 0.63 / 0.67 / 0.68 / 0.68 (see the README for the
+corrected fit).
 
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR]
 Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
@@ -49,6 +52,7 @@ import optax
 from common import PRECISION, dem_csv, log, start
 
 import jaxgran as jg
+from jaxgran.analysis.tracers import binned_mixing_index
 from jaxgran.io import plot
 from jaxgran.mechanics.lagrangian import stable_dt
 from jaxgran.transport import tracer_mixing as tm
@@ -117,7 +121,7 @@ def drum40(exp, flow, n_saves, fit_steps):
     scan, curves = {}, {}
     for chi in CHI_SCAN:
         traj = traj_of(chi)
-        M_hard = tm.hard_mixing_index(np.asarray(traj), red, H)
+        M_hard = binned_mixing_index(np.asarray(traj), red, H)
         M_soft = np.asarray(tm.soft_mixing_index(traj, red, H, EDGE))
         scan[f"{chi:g}"] = {"M_hard_at_rev": at_rev(t, M_hard, revs), "rmse_hard": rmse(M_hard, M_dem),
                             "loss_soft": float(np.mean((M_soft - M_dem) ** 2)),
@@ -133,7 +137,7 @@ def drum40(exp, flow, n_saves, fit_steps):
     best = min((c for c in CHI_SCAN if c > 0), key=lambda c: scan[f"{c:g}"]["loss_soft"])
     hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
     chi_fit = float(np.exp(hist["x_final"]))
-    M_fit = tm.hard_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
+    M_fit = binned_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
     fit = {"chi": chi_fit, "rmse_hard": rmse(M_fit, M_dem),
            "rmse_soft": float(np.sqrt(loss(jnp.log(chi_fit)))), "iterations": fit_steps,
            "wall_s": hist["wall_s"], "M_hard_at_rev": at_rev(t, M_fit, revs),
@@ -177,11 +181,21 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
     traj_of = jax.jit(lambda l_seg: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, PARAMS.d_p,
                                             l_seg, small_j, vol_j))
     I_random = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
+    I_random_soft = float(tm.soft_segregation_index(pts[None], small_j, vol_j, H, EDGE)[0])
+    # like with like: point tracers placed at random fluctuate more per bin than packed spheres
+    # (0.40 against the DEM's 0.30 for a random mixture), and sampling noise adds in variance,
+    # so the tracers' excess of random-mixture variance over the DEM's is taken out of I^2
+    excess = I_random**2 - float(dem["I_5mm"][0]) ** 2
+    excess_soft = I_random_soft**2 - float(dem["I_5mm"][0]) ** 2
+
+    def corrected(index, excess):
+        return np.sqrt(np.clip(np.asarray(index) ** 2 - excess, 0.0, None))
+
     scan, curves = {}, {}
     for l_seg in LSEG_SCAN:
         traj = traj_of(l_seg)
-        I_hard = tm.hard_segregation_index(np.asarray(traj), small, vol, H)
-        I_soft = np.asarray(tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE))
+        I_hard = corrected(tm.hard_segregation_index(np.asarray(traj), small, vol, H), excess)
+        I_soft = corrected(tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE), excess_soft)
         scan[f"{l_seg:g}"] = {"I_hard_at_rev": at_rev(t, I_hard, revs), "rmse_hard": rmse(I_hard, I_dem),
                               "loss_soft": float(np.mean((I_soft - I_dem) ** 2))}
         curves[f"l_seg = {l_seg * 1e3:g} mm"] = (t / PERIOD, I_hard)
@@ -189,14 +203,16 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
 
     def loss(log_l):
         traj = traj_of(jnp.exp(log_l))
-        return jnp.mean((tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE) - I_dem) ** 2)
+        i2 = tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE) ** 2 - excess_soft
+        index = jnp.sqrt(jnp.where(i2 > 0, i2, 1.0)) * (i2 > 0)  # safe sqrt: finite gradient at 0
+        return jnp.mean((index - I_dem) ** 2)
 
     best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["loss_soft"])
     hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
     l_fit = float(np.exp(hist["x_final"]))
-    I_fit = tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H)
+    I_fit = corrected(tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H), excess)
     curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
-    plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, hard bins)",
+    plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, floor-corrected)",
                       xlabel="revolutions", reference=("DEM seg40", dem["revolutions"], dem["I_5mm"]),
                       title=f"C1d: seg40 tracers (chi = {chi:.3g})")
     ls = np.array([v for v in LSEG_SCAN if v > 0])
@@ -210,6 +226,7 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
            "l_seg_history": np.exp(hist["x"]), "loss_history": hist["loss"]}
     log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}")
     return {"n_small": ns, "n_large": nl, "chi": chi, "I_random_mixture": I_random,
+            "finite_sample_variance_excess": excess,
             "dem_I_t0": float(dem["I_5mm"][0]), "dem_I_at_rev": at_rev(dem["t_s"], dem["I_5mm"], revs),
             "scan": scan, "fit": fit}, (t, I_fit, I_dem)
 

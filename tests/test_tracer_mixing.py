@@ -7,6 +7,7 @@ import numpy as np
 
 import jaxgran as jg
 from jaxgran.analysis import tracers
+from jaxgran.analysis.tracers import binned_mixing_index
 from jaxgran.transport import tracer_mixing as tm
 
 BOX = jg.Grid((20, 20), 1e-3, origin=(-0.01, -0.01))
@@ -121,7 +122,7 @@ def test_soft_index_with_narrow_edges_approaches_the_hard_bins():
     rng = np.random.default_rng(6)
     pts_t = jnp.asarray(rng.uniform(-0.02, 0.02, (3, 4000, 2)))
     red = np.asarray(pts_t[0, :, 0] < 0.003)
-    hard = tm.hard_mixing_index(pts_t, red, 5e-3)
+    hard = binned_mixing_index(pts_t, red, 5e-3)
     soft = tm.soft_mixing_index(pts_t, red, 5e-3, edge=1e-9, n_bins=10)
     assert np.allclose(hard, soft, atol=1e-9)
     small = rng.uniform(size=4000) < 0.9

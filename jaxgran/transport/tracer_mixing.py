@@ -235,21 +235,6 @@ def _hard_bin_sums(pts, weights, h):
     return np.bincount(inv), [np.bincount(inv, weights=w) for w in weights]
 
 
-def hard_mixing_index(pts_t, red, h: float = 5e-3, min_count: int = 3):
-    """M(t) = 1 - sigma_P / sigma_P(t0) on hard bins (reporting), sigma_P about the global red
-    fraction, unweighted over bins with >= ``min_count`` tracers; monodisperse (count = volume).
-    ``pts_t`` ``(n_times, n, 2)`` [m], ``red`` bool ``(n,)``. NumPy."""
-    red = np.asarray(red, float)
-    P = red.mean()
-    sig = []
-    for pts in np.asarray(pts_t):
-        cnt, (r,) = _hard_bin_sums(pts, [red], h)
-        ok = cnt >= min_count
-        sig.append(np.sqrt(np.mean((r[ok] / cnt[ok] - P) ** 2)))
-    sig = np.asarray(sig)
-    return 1.0 - sig / sig[0]
-
-
 def hard_segregation_index(pts_t, small, volume, h: float = 5e-3, min_count: int = 3):
     """I(t) = sigma / sqrt(cbar (1 - cbar)) on hard bins (reporting), as seg40's postproc:
     c_i the small volume fraction of bin i (``volume`` per tracer), cbar = mean_i c_i,
@@ -296,7 +281,7 @@ def soft_bin_sums(pts, weights, h: float, edge: float, n_bins: int):
 
 def soft_mixing_index(pts_t, red, h: float = 5e-3, edge: float = 5e-3, n_bins: int = 20,
                       min_count: float = 3.0):
-    """Smooth M(t) (for gradients): :func:`hard_mixing_index` on soft bins (module comment),
+    """Smooth M(t) (for gradients): :func:`jaxgran.analysis.tracers.binned_mixing_index` on soft bins (module comment),
     sigma_P about the global red fraction, over bins with soft count >= ``min_count``. JAX."""
     red = jnp.asarray(red, pts_t.dtype)
     P = jnp.mean(red)
