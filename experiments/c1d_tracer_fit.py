@@ -42,7 +42,9 @@ fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40).
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import h5py
 import jax
@@ -250,6 +252,14 @@ def main():
     print(f"seg40: random-mixture I {res_seg['I_random_mixture']:.3f} (DEM t0 {res_seg['dem_I_t0']:.3f}); "
           f"l_seg fit {res_seg['fit']['l_seg_m']:.3g} m, I {res_seg['fit']['I_hard_at_rev']}, "
           f"DEM {res_seg['dem_I_at_rev']}")
+    material = {k: PARAMS.to_dict()[k] for k in ("phi", "mu", "rho", "nu", "psi", "cohesion")}
+    calibration = {"params": {**material, "chi": res40["fit"]["chi"], "l_seg": res_seg["fit"]["l_seg_m"]},
+                   "fitted_on": "drum40 (chi), seg40 (l_seg); phi from the B1 probe's angle at dx = 3.5 mm",
+                   "numerical": {"dx_per_diameter": dx / (2 * RADIUS), "E_Pa": PARAMS.E, "tracer_dt_s": DT}}
+    exp.path("calibrated_params.json").write_text(json.dumps(calibration, indent=1))
+    if not quick:  # the file experiments/predict_drum.py predicts with
+        target = Path(__file__).resolve().parent / "calibrated_params.json"
+        target.write_text(json.dumps(calibration, indent=1))
     exp.finish({"dx": dx, "params": PARAMS.to_dict(), "tracer_dt": DT, "bins_m": H, "soft_edge_m": EDGE,
                 "drum40": res40, "seg40": res_seg})
 
