@@ -142,3 +142,12 @@ def test_resume_refuses_other_save_interval(tmp_path):
         jg.simulate(_scene(), PARAMS, 0.4, 0.2, progress=False, out=out, resume=True)
     short = jg.simulate(_scene(), PARAMS, 0.1, 0.1, progress=False, out=out, resume=True)
     assert len(short.t) == 2  # a longer stored run is read up to the requested t_end
+
+
+def test_refused_resume_names_what_differs(tmp_path):
+    out = str(tmp_path / "run.h5")
+    jg.simulate(_scene(), PARAMS, 0.2, 0.1, progress=False, out=out)
+    with pytest.raises(jg.JaxgranError, match=r"params.chi: 0.2 in the file, 0.3 now"):
+        jg.simulate(_scene(), PARAMS.replace(chi=0.3), 0.2, 0.1, progress=False, out=out, resume=True)
+    with pytest.raises(jg.JaxgranError, match=r"scene.dt: 0.01 in the file, 0.02 now"):
+        jg.simulate(_scene(dt=0.02), PARAMS, 0.2, 0.1, progress=False, out=out, resume=True)

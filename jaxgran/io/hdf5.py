@@ -61,6 +61,23 @@ def cell_velocity(face_vel) -> np.ndarray:
     return np.stack(out)
 
 
+def _differences(name: str, stored: str, now: str, limit: int = 4) -> str:
+    """``name.key: A in the file, B now`` for the first ``limit`` keys on which two JSON
+    objects differ (nested keys joined by dots)."""
+    def flat(obj, prefix):
+        if isinstance(obj, dict):
+            return {k: v for key, val in obj.items() for k, v in flat(val, f"{prefix}.{key}").items()}
+        return {prefix: obj}
+
+    try:
+        a, b = flat(json.loads(stored), name), flat(json.loads(now), name)
+    except (TypeError, ValueError):
+        return "unreadable in the file"
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    parts = [f"{k}: {a.get(k, 'absent')} in the file, {b.get(k, 'absent')} now" for k in keys[:limit]]
+    return "; ".join(parts) + (f"; and {len(keys) - limit} more" if len(keys) > limit else "")
+
+
 class RunWriter:
     """Appends saves of one run to ``path``; with ``resume``, reopens a run of the same scene
     and params and continues after its last complete save."""
@@ -77,10 +94,13 @@ class RunWriter:
                 raise JaxgranError(f"cannot resume {self.path}: {e}") from None
             checks = (("format", FORMAT), ("scene", scene_json(scene)), ("params", params_json(params)))
             for key, value in checks:
-                if _attr(self.f, key) != value:
+                stored = _attr(self.f, key)
+                if stored != value:
                     self.f.close()
                     verb = "differ" if key == "params" else "differs"
-                    raise JaxgranError(f"cannot resume {self.path}: its {key} {verb} from this run's")
+                    what = _differences(key, stored, value) if key != "format" else f"{stored!r} vs {value!r}"
+                    raise JaxgranError(f"cannot resume {self.path}: its {key} {verb} from this run's "
+                                       f"({what})")
             stored = _attr(self.f, "step_plan") if "step_plan" in self.f.attrs else None
             if plan_attr is not None and stored is not None and stored != plan_attr:
                 self.f.close()
