@@ -232,11 +232,12 @@ def test_time_from_the_step_count_does_not_drift_in_float32():
     assert float(one[2]) == 1.0 and float(one[3]) == 1.0
 
 
-@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("precision", ["float32", pytest.param("float64", marks=pytest.mark.slow)])
 def test_mu_i_drum_gradients_are_finite(precision):
     """A drum of the rate-dependent friction material "mu_i" spinning for 300 mechanics steps:
     finite, nonzero jax.grad of the final surface angle w.r.t. mu_s, mu_2, I_0 and the wall
-    friction mu, in float32 (the default precision) and float64; mass conserved to round-off."""
+    friction mu, in float32 (the default precision; float64 with -m slow); mass conserved to
+    round-off."""
     scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), material="mu_i", precision=precision,
                            params=jg.Params(E=1e5))
     solid = scene.motion.solid(scene.grid)
