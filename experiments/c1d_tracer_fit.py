@@ -256,7 +256,7 @@ def main():
     calibration = {"params": {**material, "chi": res40["fit"]["chi"], "l_seg": res_seg["fit"]["l_seg_m"]},
                    "fitted_on": "drum40 (chi), seg40 (l_seg); phi from the B1 probe's angle at dx = 3.5 mm",
                    "numerical": {"dx_per_diameter": dx / (2 * RADIUS), "E_Pa": PARAMS.E, "tracer_dt_s": DT}}
-    exp.path("calibrated_params.json").write_text(json.dumps(calibration, indent=1))
+    (exp.dir / "calibrated_params.json").write_text(json.dumps(calibration, indent=1))
     if not quick:  # the file experiments/predict_drum.py predicts with
         target = Path(__file__).resolve().parent / "calibrated_params.json"
         target.write_text(json.dumps(calibration, indent=1))
