@@ -174,18 +174,18 @@ def behind_barrier(step):
 
 
 def lagrangian_phase(scene):
-    """``GranularMechanics.lagrangian`` (Lagrangian step, contact, kinematics); carry (state, kin)."""
+    """``GranularMechanics.advance`` (Lagrangian step, contact, kinematics); carry (state, kin)."""
 
     def step(carry, params, _, dt, k):
         state, kin = carry
-        flow, kin = scene.motion.lagrangian(state.mechanics, state.evf, params, scene.grid, state.t, dt)
-        return dataclasses.replace(state, mechanics=flow, t=(state.t + dt).astype(state.t.dtype)), kin
+        state, kin = scene.motion.advance(state, params, kin, scene.grid, dt)
+        return dataclasses.replace(state, t=(state.t + dt).astype(state.t.dtype)), kin
 
     return behind_barrier(step)
 
 
 def lagrangian_part(scene):
-    """``jaxgran.mechanics.lagrangian.lagrangian_step`` as ``GranularMechanics.lagrangian`` calls it; carry
+    """``jaxgran.mechanics.lagrangian.lagrangian_step`` as ``GranularMechanics.advance`` calls it; carry
     (MechanicsState, evf, gamma_dot)."""
     gf, grid = scene.motion, scene.grid
 
@@ -200,7 +200,7 @@ def lagrangian_part(scene):
 
 
 def contact_part(scene):
-    """Contact with every body as ``GranularMechanics.lagrangian`` applies it (the nodal mass,
+    """Contact with every body as ``GranularMechanics.advance`` applies it (the nodal mass,
     ``apply_contact`` at mid-step, the force and its torque); carry (vel, m, t, force, torque)."""
     gf, grid = scene.motion, scene.grid
 
@@ -222,12 +222,11 @@ def contact_part(scene):
 
 
 def remap_part(scene):
-    """``GranularMechanics.remap`` (the coupled ``"convection"``); carry (state, kin)."""
-    s = scene.scheme
+    """``GranularMechanics.advect`` (the coupled ``"convection"``); carry (state, kin)."""
 
     def step(carry, params, _, dt, k):
         state, kin = carry
-        state, ratio = scene.motion.remap(state, params, kin, scene.grid, dt, s.limiter, s.cfl)
+        state, ratio = scene.motion.advect(state, params, kin, scene.grid, dt, scene.scheme)
         return dataclasses.replace(state, step=state.step + 1,
                                    substep_ratio=ratio.astype(state.substep_ratio.dtype)), kin
 
