@@ -406,7 +406,7 @@ DIAGNOSES = (
     ("float32-mass",
      lambda r: "float32" in r.varied and r.species_error is not None and r.species_error > MASS_TOL,
      "Species mass drifts in float32 (the bulk mass m does not): the remap sweep "
-     "(`remap.sweep`) and the transport update (`transport._update_conc`) recompute c = (species "
+     "(`transport.advection.sweep`) and the transport update (`transport.diffusion._update_conc`) recompute c = (species "
      "volume) / evf only where evf > 1e3 eps and keep the old c elsewhere; 1e3 eps is 1.2e-4 in "
      "float32 (2.2e-13 in float64), so every free-surface cell that the remap drains below 1.2e-4 "
      "creates or loses species volume. With the threshold at 1e3 times the smallest normal float "
@@ -475,7 +475,7 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "",
         "* no NaN or Inf in evf and c (and, in flow scenes, the velocity, the stress and the mass "
         "fraction m), and no `jg.InstabilityError`;",
-        "* the bulk mass (the sum of `flow.m` in flow scenes, of evf in transport scenes) and the "
+        "* the bulk mass (the sum of `mechanics.m` in mechanics scenes, of evf in transport scenes) and the "
         f"species mass (the sum of m c, or evf c) conserved to a relative {MASS_TOL:g};",
         f"* 0 <= c <= 1 and evf >= 0 in every cell and save, with a round-off allowance of "
         f"{C_TOL['float64']:g} in float64 and {C_TOL['float32']:g} in float32;",
