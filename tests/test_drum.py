@@ -126,12 +126,18 @@ def test_3d_drum_is_the_2d_drum_in_every_layer():
 
 
 def test_float32_run_stays_float32_and_agrees():
-    """A float32 scene keeps float32 arrays even with x64 on, and matches float64 to ~1e-4."""
-    out = {}
+    """A float32 scene keeps float32 arrays even with x64 on, and matches float64 to ~1e-4 in
+    every cell holding material (evf > 1e-3) and in the species amount evf c of every cell.
+    (A cell the remap has all but drained, evf ~ 1e-6, computes its c = species / evf from two
+    float32 differences of order-one fluxes: c there carries float32 round-off over evf, while
+    its species amount, which conservation needs, stays exact to round-off.)"""
+    out, evf = {}, {}
     for precision in ("float32", "float64"):
         scene = jg.scenes.prescribed_drum(dx=3.5e-3, effects=("percolation", "diffusion", "convection"),
                                           precision=precision)
         traj = jg.simulate_pure(scene, jg.Params(chi=0.1, l_seg=1e-4), 2.0, 1.0)
         assert traj.conc.dtype == traj.final.t.dtype == jnp.dtype(precision)
-        out[precision] = np.asarray(traj.conc, float)
-    assert np.abs(out["float32"] - out["float64"]).max() < 1e-4
+        out[precision], evf[precision] = np.asarray(traj.conc, float), np.asarray(traj.evf, float)[:, None]
+    held = evf["float64"] > 1e-3
+    assert np.abs(np.where(held, out["float32"] - out["float64"], 0.0)).max() < 1e-4
+    assert np.abs(evf["float32"] * out["float32"] - evf["float64"] * out["float64"]).max() < 1e-4
