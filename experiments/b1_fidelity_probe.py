@@ -10,8 +10,9 @@ passive layer turns at 0.97). DEM drum40: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97.
 Set-up: D = 0.07 m, 15 rpm, 40 % fill, bulk density 930 kg/m^3, float64, dt = 0.9 of the
 elastic limit at the E of the row (so dt follows E, see scenes.drum).
 
-Run:  PYTHONPATH=. python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3]
-          [--E 1e5 1e6] [--revs 2] [--phi 25] [--mu 0.3] [--stick]
+Run:  python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3] [--E 1e5 1e6]
+          [--revs 2] [--phi 25] [--mu 0.3] [--stick] [--material mu_i] [--hourglass 0]
+          [--bulk-viscosity 0] [--field-limiter vanleer] [--dt-factor 0.316]
 Prints a table and, last, one JSON line with every row.
 """
 
@@ -34,12 +35,19 @@ from jaxgran import bed  # noqa: E402
 
 
 def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15.0,
-          stick: bool = False, staircase: bool = False) -> dict:
-    """One drum run of ``revs`` revolutions; the row of the table (SI units)."""
+          stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
+          hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
+          dt_factor: float = 1.0) -> dict:
+    """One drum run of ``revs`` revolutions; the row of the table (SI units). The numerical
+    knobs (hourglass, bulk viscosity, field limiter, a step ``dt_factor`` times the default)
+    are there to show what each changes, never to fit the DEM."""
     import dataclasses
 
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=0.4)
-    scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), precision="float64", params=params)
+    scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), precision="float64", params=params,
+                           material=material, hourglass=hourglass)
+    scene = dataclasses.replace(scene, dt=scene.dt * dt_factor, motion=dataclasses.replace(
+        scene.motion, bulk_viscosity=bulk_viscosity, field_limiter=field_limiter))
     if staircase:
         scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, staircase_contact=True))
     if stick:
@@ -58,7 +66,8 @@ def probe(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 
     bulk = bulk_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
     m = np.asarray(traj.mechanics.m)
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
-            "staircase_contact": staircase,
+            "staircase_contact": staircase, "material": material, "hourglass": hourglass,
+            "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
             "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
             "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio, "bulk_rotation_ratio": bulk,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
@@ -77,6 +86,11 @@ def main(argv=None):
                     help="no-slip wall (GranularMechanics.body_contact = 'stick')")
     ap.add_argument("--staircase", action="store_true",
                     help="staircase nodes in contact too (GranularMechanics.staircase_contact)")
+    ap.add_argument("--material", default="mohr_coulomb", help="mohr_coulomb, drucker_prager or mu_i")
+    ap.add_argument("--hourglass", type=float, default=0.05, help="viscous hourglass coefficient [-]")
+    ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
+    ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
+    ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
     a = ap.parse_args(argv)
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
@@ -85,12 +99,16 @@ def main(argv=None):
           f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
     for dx in a.dx:
         for E in a.E:
-            r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase)
+            r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
+                      hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
+                      field_limiter=a.field_limiter, dt_factor=a.dt_factor)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
                   f"{r['wall_s']:7.1f}", flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
+                      "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
+                      "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,
                       "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "rows": rows}))
 
 
