@@ -406,11 +406,11 @@ DIAGNOSES = (
     ("float32-mass",
      lambda r: "float32" in r.varied and r.species_error is not None and r.species_error > MASS_TOL,
      "Species mass drifts in float32 (the bulk mass m does not): the remap sweep "
-     "(`transport.advection.sweep`) and the transport update (`transport.diffusion._update_conc`) recompute c = (species "
-     "volume) / evf only where evf > 1e3 eps and keep the old c elsewhere; 1e3 eps is 1.2e-4 in "
-     "float32 (2.2e-13 in float64), so every free-surface cell that the remap drains below 1.2e-4 "
-     "creates or loses species volume. With the threshold at 1e3 times the smallest normal float "
-     "instead, the float32 drum's drift over one revolution drops from 2.6e-4 to 5.7e-6."))
+     "(`transport.advection.sweep`) and the transport update (`transport.diffusion._update_conc`) "
+     "recompute c = (species volume) / evf only where evf exceeds 1e3 sqrt(smallest normal) "
+     "(1e-16 in float32) and keep the old c elsewhere, so a drift here means float32 round-off "
+     "of the species volume in nearly drained cells (at the earlier threshold 1e3 eps = 1.2e-4 "
+     "the float32 drum drifted by 3e-4 per revolution)."))
 
 
 def _bad_grads(r: Record) -> list:
