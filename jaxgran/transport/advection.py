@@ -83,12 +83,7 @@ def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilata
         dil = full * stencils.divergence(courant, grid, axis)
         evf_new = evf_new + dil
         spec_new = spec_new + dil * conc0
-    # cells with less material keep their old c. Not 1e3 eps: that is 1.2e-4 in float32, and
-    # every free-surface cell the remap drained below it created or lost species (2.6e-4 of
-    # the species per drum revolution); the square root of the smallest normal float keeps
-    # the reverse pass's 1 / evf^2 finite (1e-16 in float32, 1.5e-151 in float64)
-    tiny = 1e3 * jnp.sqrt(jnp.finfo(evf.dtype).tiny)
-    return evf_new, stencils.ratio_or_keep(spec_new, evf_new, conc, tiny), vol_flux
+    return evf_new, stencils.concentration(spec_new, evf_new, conc), vol_flux
 
 
 def convection_dt(kin, grid, cfl: float):
@@ -211,7 +206,6 @@ def flux_sweeps(m, conc, fluxes, grid, parity, limiter: str):
     combination of the old values around it (in [0, 1] without clipping) and a uniform ``c``
     stays uniform. Returns (the material amount after the fluxes, conc).
     """
-    tiny = 1e3 * jnp.sqrt(jnp.finfo(m.dtype).tiny)  # the keep threshold of :func:`sweep`
 
     def make(order):
         def go(carry):
@@ -221,7 +215,7 @@ def flux_sweeps(m, conc, fluxes, grid, parity, limiter: str):
                 face = _flux_face_values(c_, m_, f, grid, a, limiter)
                 spec = m_ * c_ - stencils.divergence(f * face, grid, a)
                 m_ = m_ - stencils.divergence(f, grid, a)
-                c_ = stencils.ratio_or_keep(spec, m_, c_, tiny)
+                c_ = stencils.concentration(spec, m_, c_)
             return m_, c_
         return go
 

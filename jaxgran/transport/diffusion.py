@@ -34,12 +34,7 @@ def diffusivity(gamma_dot, chi, d_p):
 
 def _update_conc(evf, conc, net_outflow):
     """New concentrations after removing ``net_outflow`` of species volume from each cell."""
-    # cells with less material keep their old c. Not 1e3 eps: that is 1.2e-4 in float32, and
-    # every free-surface cell the remap drained below it created or lost species (2.6e-4 of
-    # the species per drum revolution); the square root of the smallest normal float keeps
-    # the reverse pass's 1 / evf^2 finite (1e-16 in float32, 1.5e-151 in float64)
-    tiny = 1e3 * jnp.sqrt(jnp.finfo(evf.dtype).tiny)
-    return stencils.ratio_or_keep(evf * conc - net_outflow, evf, conc, tiny)
+    return stencils.concentration(evf * conc - net_outflow, evf, conc)
 
 
 def diffusion_dt(D, grid, safety: float):
