@@ -50,6 +50,7 @@ def test_recovers_chi_from_a_mixing_curve(mixing_target):
     np.testing.assert_allclose(np.interp(mixing_target.t, t, M), mixing_target.values, atol=2e-3)
 
 
+@pytest.mark.heavy
 def test_recovers_l_seg_from_a_segregation_curve():
     target = _synthetic(SEGREGATING, jg.Params(chi=0.1, l_seg=5e-4), "segregation_index", ("l_seg",))
     fit = jg.calibrate(SEGREGATING, jg.Params(chi=0.1, l_seg=2e-4), target, fit="l_seg", steps=100)
@@ -74,6 +75,7 @@ def _smooth_targets(t_end, n=11):
     )
 
 
+@pytest.mark.heavy
 def test_gradient_matches_finite_differences_for_every_parameter():
     """Every fittable parameter matters in a drum with all four effects; central differences
     with a step of 1e-6 in the unconstrained variable (1e-6 relative for log parameters)."""
@@ -96,6 +98,7 @@ def test_gradient_matches_finite_differences_for_every_parameter():
         np.testing.assert_allclose(float(grad[i]), fd, rtol=1e-4, err_msg=name)
 
 
+@pytest.mark.heavy
 def test_forward_and_reverse_modes_agree():
     scene = jg.scenes.sheared_layer(height=0.02, dx=1e-3, dt=0.05, precision="float64")
     p0 = jg.Params(chi=0.1, l_seg=4e-5, shear_rate=10.0)
@@ -182,6 +185,7 @@ def test_an_iterate_beyond_the_substep_cap_is_refused(mixing_target):
         jg.calibrate(scene, jg.Params(chi=10.0), mixing_target, steps=1)
 
 
+@pytest.mark.heavy
 def test_calibration_continues_from_an_initial_state(tmp_path):
     """``initial_state``: every run starts from the given State (here a mixing run's state at
     t = 0.5 s) and the targets' times count from it: the loss of a zero-step calibration is

@@ -214,6 +214,7 @@ def test_killed_run_resumes_bit_identical(tmp_path):
         np.testing.assert_array_equal(b[key], a[key])
 
 
+@pytest.mark.heavy
 def test_calibrate_and_sweep_commands(tmp_path, capsys):
     """`jaxgran calibrate` moves chi towards a curve made with chi = 0.3 from chi = 0.1, and
     `jaxgran sweep` runs a 2 x 2 grid whose entries equal single runs."""

@@ -81,6 +81,7 @@ def test_flow_inputs_refused_before_compile():
         jg.simulate(scene, jg.Params(E=1e7), 10 * scene.dt, 10 * scene.dt, progress=False)
 
 
+@pytest.mark.heavy
 def test_grad_of_surface_angle_wrt_phi_matches_fd_through_2000_steps():
     """d(final surface angle)/d(phi) through 2000 flow steps of a drum at 30 rpm (the bed turns
     past its angle of repose and fails), jax.grad vs a central difference: within 5 %
@@ -155,6 +156,7 @@ def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):
     assert len(jg.io.load(out)["t"]) == 4  # t = 0 .. 0.006
 
 
+@pytest.mark.heavy
 def test_grad_wrt_rpm_finite_with_a_still_node_on_the_axis():
     """The drum axis node is empty and still (wall speed omega r = 0 there): the contact's
     tangential speed is 0 and its square root must not poison d/d(rpm) (it gave NaN)."""
@@ -233,6 +235,7 @@ def test_time_from_the_step_count_does_not_drift_in_float32():
     assert float(one[2]) == 1.0 and float(one[3]) == 1.0
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("precision", ["float32", pytest.param("float64", marks=pytest.mark.slow)])
 def test_mu_i_drum_gradients_are_finite(precision):
     """A drum of the rate-dependent friction material "mu_i" spinning for 300 mechanics steps:

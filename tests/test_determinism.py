@@ -84,6 +84,7 @@ jg.simulate(scene, jg.Params(chi=0.2), 0.2, 0.1, out=sys.argv[1], progress=False
 """
 
 
+@pytest.mark.heavy
 def test_fresh_processes_agree(tmp_path):
     """Two processes with other hash seeds compile and run the drum to the same file as here."""
     paths = [tmp_path / f"p{seed}.h5" for seed in (1, 2)]

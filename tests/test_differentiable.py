@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxgran as jg
 from jaxgran.run import driver as sim
@@ -12,6 +13,7 @@ def _drum(effects=("percolation", "diffusion", "convection"), dx=3.5e-3):
     return jg.scenes.prescribed_drum(dx=dx, effects=effects, dt=0.01, precision="float64")
 
 
+@pytest.mark.heavy
 def test_grad_of_mixing_index_matches_finite_differences():
     """d M(t_end) / d(chi, l_seg) through 500 steps of a segregating drum (float64)."""
     scene = _drum()

@@ -44,3 +44,12 @@ def test_every_module_is_in_the_readme_layout():
         assert f"`{name}`" in layout, f"README layout lacks the module {path.relative_to(ROOT)}"
     for layer in ("core", "geometry", "analysis", "transport", "mechanics", "setup", "io", "run", "fit"):
         assert f"| `{layer}` |" in layout, f"README layout lacks the layer {layer}"
+
+
+def test_ci_runs_the_readme_test_command():
+    """The README's test command is CI's first stage, word for word."""
+    ci = (ROOT / ".ci" / "run").read_text()
+    block = README[README.index("## Install and the two commands"):]
+    line = next(s for s in block.splitlines() if s.startswith("python -m pytest"))
+    command = line.split("#")[0].strip()
+    assert f"stage {command}\n" in ci, f"README test command {command!r} is not what .ci/run runs"

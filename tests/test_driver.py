@@ -18,6 +18,7 @@ def _scene(dt=0.01):
 PARAMS = jg.Params(chi=0.2, l_seg=2e-4)
 
 
+@pytest.mark.heavy
 def test_host_loop_equals_pure_run():
     scene = _scene()
     pure = jax.jit(lambda p: jg.simulate_pure(scene, p, 1.0, 0.1))(PARAMS)

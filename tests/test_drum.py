@@ -111,6 +111,7 @@ def test_one_revolution_bounded_and_conservative():
     assert float(M[0]) == 0.0 and bool(jnp.all(jnp.diff(M) > 0))
 
 
+@pytest.mark.heavy
 def test_3d_drum_is_the_2d_drum_in_every_layer():
     """The quasi-2D drum extruded along a periodic axis carries each z-layer exactly as 2D."""
     params = jg.Params(chi=0.1)
@@ -125,6 +126,7 @@ def test_3d_drum_is_the_2d_drum_in_every_layer():
         np.testing.assert_allclose(b.evf[..., k], a.evf, atol=1e-13)
 
 
+@pytest.mark.heavy
 def test_float32_run_stays_float32_and_agrees():
     """A float32 scene keeps float32 arrays even with x64 on, and matches float64 to ~1e-4 in
     every cell holding material (evf > 1e-3) and in the species amount evf c of every cell.

@@ -170,6 +170,7 @@ def test_infinite_slope_non_associated_limit_is_davis():
     assert moving[-1] > 0.05 and moving[-1] > 1.5 * moving[len(moving) // 2]
 
 
+@pytest.mark.heavy
 def test_grad_wrt_phi_through_2000_plastic_steps():
     """d(mean downslope speed after 2000 Mohr-Coulomb steps)/d(phi) = central differences."""
     grid = Grid((4, 20), 2.5e-3, periodic=(True, False))

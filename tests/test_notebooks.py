@@ -15,6 +15,7 @@ CASES = [
 ]
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("name, figures", CASES)
 def test_notebook_runs_and_draws_its_figures(name, figures, tmp_path):
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)

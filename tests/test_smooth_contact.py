@@ -90,6 +90,7 @@ def _angle(steps, name, material="mohr_coulomb"):
     return f, float(getattr(base, name)), scene
 
 
+@pytest.mark.heavy
 def test_jvp_equals_grad_through_the_smooth_flow():
     """d(surface angle)/d(mu) through 200 flow steps of the drum (the smooth contact option):
     forward mode equals reverse mode to round-off."""

@@ -88,6 +88,7 @@ def test_spinning_drum_conserves_species_and_keeps_c_bounded():
     np.testing.assert_allclose(np.asarray(out.conc), 0.3, rtol=1e-13)
 
 
+@pytest.mark.heavy
 def test_moving_every_step_is_the_every_step_remap_to_first_order_in_the_courant_number():
     """With conc_courant so small that the concentrations move in every step (k = 1), the
     sub-cycled transport sweeps each step's own fluxes in the remap's order from the remap's
@@ -109,6 +110,7 @@ def test_moving_every_step_is_the_every_step_remap_to_first_order_in_the_courant
     assert np.abs(cs - ce).max() <= 0.02 * changed
 
 
+@pytest.mark.heavy
 def test_grad_of_mixing_index_wrt_chi_and_phi_finite():
     """d(final mixing index)/d(chi) and d/d(phi) through 600 sub-cycled coupled steps: finite,
     and chi matters."""

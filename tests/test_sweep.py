@@ -29,6 +29,7 @@ def _scene():
     )
 
 
+@pytest.mark.heavy
 def test_sweep_of_16_chi_by_4_fill_equals_the_individual_runs():
     """One call (the default output: the mixing index at every save) against 64 runs."""
     scene, base = _scene(), jg.Params(chi=0.1, rpm=15.0)
@@ -84,6 +85,7 @@ SHARDED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.heavy
 def test_sweep_sharded_over_two_devices_equals_one_device():
     """In a fresh process: the device count is fixed when JAX starts."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")

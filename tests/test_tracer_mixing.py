@@ -4,6 +4,7 @@ drift, the bed's reflecting edge, the chi = 0 limit, forward-mode derivatives, p
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxgran as jg
 from jaxgran.analysis import tracers
@@ -82,6 +83,7 @@ def test_shear_rate_of_simple_shear_and_rotation():
     assert np.allclose(tm.shear_rate(rot, BOX), 0.0, atol=1e-12)
 
 
+@pytest.mark.heavy
 def test_forward_derivative_of_soft_M_matches_central_difference():
     """Simple shear with D = chi g d_p^2, tracers coloured x < 0, soft M on 2 mm bins after
     40 steps: jax.jvp in chi equals the central difference with the same noise (1e-4)."""

@@ -17,6 +17,7 @@ ROOT = Path(jg.__file__).resolve().parent.parent
 
 @pytest.mark.skipif(shutil.which("mypy") is None and sys.modules.get("mypy") is None,
                     reason="mypy not installed (it is in the test extra)")
+@pytest.mark.heavy
 def test_mypy_is_clean_on_the_package(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "cache"),
                            "--config-file", str(ROOT / "pyproject.toml")],
