@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -94,35 +95,119 @@ class Uniform:
         return State.create(jnp.ones(grid.shape, dtype), c)
 
 
-SPLITS = ("left_right", "top_bottom", "mixed")
+SPLITS = ("left_right", "top_bottom", "mixed", "random", "layered")
+RANDOM_NOISE = 0.05  # half-width [-] of the seeded noise of the "random" colouring
+
+
+def _level(amount, target, lo: float, hi: float, iterations: int = 60):
+    """The level ``y`` in [lo, hi] [m] with ``amount(y) = target``, for ``amount`` non-decreasing
+    and piecewise smooth in ``y``: bisection, then one Newton step whose slope is held fixed, so
+    that the level is exact and its derivative with respect to ``target`` (and whatever else
+    ``amount`` depends on) is ``-d(amount - target) / (d amount / dy)``, the implicit-function
+    derivative, where bisection alone would give zero."""
+    def body(_, bracket):
+        a, b = bracket
+        mid = 0.5 * (a + b)
+        below = amount(mid) < target
+        return jnp.where(below, mid, a), jnp.where(below, b, mid)
+
+    a, b = jax.lax.fori_loop(0, iterations, body, (jnp.asarray(lo, jnp.result_type(target)),
+                                                  jnp.asarray(hi, jnp.result_type(target))))
+    y = jax.lax.stop_gradient(0.5 * (a + b))
+    slope = jax.lax.stop_gradient(jax.grad(amount)(y))
+    safe = jnp.where(slope > 0, slope, 1.0)
+    return y - jnp.where(slope > 0, (amount(y) - target) / safe, 0.0)
+
+
+def ramp(x, width):
+    """1 below 0, 0 above, linear over ``width`` [m] about 0: a level's cell fraction."""
+    return jnp.clip(0.5 - x / width, 0.0, 1.0)
+
+
+def colouring(split: str, evf, grid: Grid, center, c0: float = 0.5, seed: int = 0):
+    """Initial concentration of a drum bed ``evf`` [-] whose axis is at ``center`` [m]:
+    ``"left_right"`` (c = 1 left of the axis), ``"top_bottom"`` (c = 1 above it), ``"mixed"``
+    (c = ``c0``), ``"random"`` (a well-mixed bidisperse bed: ``c0`` plus uniform noise of
+    half-width :data:`RANDOM_NOISE`, drawn with ``seed``) or ``"layered"`` (c = 1 in the lower half
+    of the bed by volume, below a level line)."""
+    x, y = grid.cell_centers(evf.dtype)[:2]
+    if split == "left_right":
+        return ramp(x - center[0], grid.dx)
+    if split == "top_bottom":
+        return jnp.clip(0.5 + (y - center[1]) / grid.dx, 0.0, 1.0)
+    if split == "mixed":
+        return jnp.full(grid.shape, c0, evf.dtype)
+    if split == "random":
+        noise = np.random.default_rng(seed).uniform(-RANDOM_NOISE, RANDOM_NOISE, grid.shape)
+        return jnp.clip(c0 + jnp.asarray(noise, evf.dtype), 0.0, 1.0)
+    lo, hi = grid.origin[1], grid.origin[1] + grid.lengths[1]
+    half = _level(lambda h: jnp.sum(evf * ramp(y - h, grid.dx)), 0.5 * jnp.sum(evf), lo, hi)
+    return ramp(y - half, grid.dx)
+
+
+def _check_split(split: str, c0: float) -> None:
+    require(split in SPLITS, "split", split, f"one of {SPLITS}")
+    require(0 <= c0 <= 1, "c0", c0, "0 <= c0 <= 1 [-]")
 
 
 @dataclass(frozen=True)
 class DrumBed:
-    """The bed of a rolling drum (the geometry of ``drum``, a RollingDrum), coloured by ``split``:
-    ``"left_right"`` (c = 1 where x < drum axis, as the DEM reference colours red),
-    ``"top_bottom"`` (c = 1 above the axis) or ``"mixed"`` (c = ``c0`` everywhere). The free
+    """The bed of a rolling drum (the geometry of ``drum``, a RollingDrum), coloured by ``split``
+    (:func:`colouring`; ``"left_right"`` is how the DEM reference colours red). The free
     surface lies at ``params.repose`` or, with ``level``, horizontal (a drum at rest)."""
 
     drum: RollingDrum
     split: str = "left_right"
     c0: float = 0.5
     level: bool = False
+    seed: int = 0
 
     def __post_init__(self):
-        require(self.split in SPLITS, "split", self.split, f"one of {SPLITS}")
-        require(0 <= self.c0 <= 1, "c0", self.c0, "0 <= c0 <= 1 [-]")
+        _check_split(self.split, self.c0)
 
     def state(self, params, grid: Grid, kin, dtype) -> State:
         evf = self.drum.bed_evf(params.replace(repose=0.0) if self.level else params, grid, dtype)
-        x, y = grid.cell_centers(dtype)[:2]
-        cx, cy = self.drum.center
-        if self.split == "left_right":
-            c = jnp.clip(0.5 - (x - cx) / grid.dx, 0.0, 1.0)
-        elif self.split == "top_bottom":
-            c = jnp.clip(0.5 + (y - cy) / grid.dx, 0.0, 1.0)
-        else:
-            c = jnp.full(grid.shape, self.c0, dtype)
+        c = colouring(self.split, evf, grid, self.drum.center, self.c0, self.seed)
+        return State.create(evf, c.astype(dtype))
+
+
+@dataclass(frozen=True)
+class ShapedBed:
+    """A level bed at rest filling ``params.fill`` of the cross-section of a drum of any shape:
+    the interior ``interior`` (an SDF, negative inside, in its position at t = 0) below a
+    horizontal surface whose height is solved for so that the bed's volume on the grid is
+    exactly ``fill`` times the interior's (:func:`_level`, differentiable in ``fill``); coloured
+    by ``split`` (:func:`colouring`) about the drum axis ``center`` [m].
+
+    The interior's cell fractions come from 4 x 4 sub-samples per cell, the surface's from a
+    linear ramp over one cell (as :class:`DrumBed`)."""
+
+    interior: Callable
+    center: tuple[float, float] = (0.0, 0.0)
+    split: str = "left_right"
+    c0: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self):
+        _check_split(self.split, self.c0)
+
+    def inside(self, grid: Grid, dtype):
+        """Cell fraction [-] inside the interior (sub-sampled)."""
+        return Region(self.interior).state(None, grid, None, dtype).evf
+
+    def state(self, params, grid: Grid, kin, dtype) -> State:
+        inside = self.inside(grid, dtype)
+        y = grid.cell_centers(dtype)[1]
+        lo, hi = grid.origin[1], grid.origin[1] + grid.lengths[1]
+        fill = jnp.asarray(params.fill, dtype)
+        target = fill * jnp.sum(inside)
+        surface = _level(lambda h: jnp.sum(inside * ramp(y - h, grid.dx)), target, lo, hi)
+        evf = inside * ramp(y - surface, grid.dx)
+        # 1 to round-off; makes d(bed volume)/d(fill) exact also where the level sits on a kink
+        # of the piecewise-linear volume (a grid-aligned square), where the Newton slope of
+        # _level is one-sided
+        evf = evf * (target / jnp.sum(evf))
+        c = colouring(self.split, evf, grid, self.center, self.c0, self.seed)
         return State.create(evf, c.astype(dtype))
 
 

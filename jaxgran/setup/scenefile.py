@@ -102,10 +102,14 @@ FACTORY_KEYS = {
         "effects": Key("strs", "-",
                        "mechanics first, then convection and any of diffusion, percolation, "
                        "cahn_hilliard"),
-        "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom" or "mixed"'),
+        "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom", "mixed", "random" '
+                     'or "layered"'),
         "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "hourglass": Key("float", "-", "viscous hourglass coefficient"),
+        "shape": Key("str", "-", 'cross-section: "circle", "ellipse" or "square"'),
+        "aspect": Key("float", "-", "ellipse minor / major axis, or rectangle height / width, (0, 1]"),
+        "seed": Key("int", "-", 'seed of the "random" colouring'),
     },
     "column_collapse": {
         "width": Key("float", "m", "column width"),

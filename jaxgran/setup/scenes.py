@@ -17,10 +17,10 @@ from ..core.motion import Motion
 from ..core.params import Params
 from ..core.scheme import EFFECTS, Scheme
 from ..geometry.rigid import MovingBody, RigidMotion
-from ..geometry.shapes import Box, Circle, Complement, Intersection, RoundedBox, Union
+from ..geometry.shapes import Box, Circle, Complement, Ellipse, Intersection, RoundedBox, Union
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
-from .initial import DrumBed, GaussianPulse, Region, SlottedDisk, Uniform
+from .initial import DrumBed, GaussianPulse, Region, ShapedBed, SlottedDisk, Uniform
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 
 PRECISIONS = ("float32", "float64")
@@ -194,10 +194,27 @@ def _flow_dt(dx: float, safety: float, params=None) -> float:
     return 0.9 * float(stable_dt(float(p.E), float(p.nu), float(p.rho), dx, safety))
 
 
+DRUM_SHAPES = ("circle", "ellipse", "square")
+
+
+def drum_interior(shape: str, diameter: float, aspect: float = 1.0):
+    """The SDF of a drum's interior at t = 0, centred on the origin, and its circumradius [m]:
+    a circle of ``diameter`` [m]; an ellipse of axes ``diameter`` (along x) and ``aspect``
+    times it (along y); a rectangle ``diameter`` wide and ``aspect`` times it high (a square
+    for ``aspect = 1``)."""
+    half = 0.5 * diameter
+    if shape == "circle":
+        return Circle((0.0, 0.0), half), half
+    if shape == "ellipse":
+        return Ellipse((0.0, 0.0), (half, aspect * half)), half
+    return Box((-half, -aspect * half), (half, aspect * half)), half * (1.0 + aspect**2) ** 0.5
+
+
 def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convection", "diffusion"),
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
-         precision: str = "float32", params=None) -> Scene:
+         precision: str = "float32", params=None, shape: str = "circle", aspect: float = 1.0,
+         seed: int = 0) -> Scene:
     """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
     with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
     friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
@@ -205,18 +222,33 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     the Params the run will use, so that dt follows a scaled stiffness (the scene is static;
     the driver refuses a dt above the limit of the params it is given).
 
+    ``shape``: the cross-section (:func:`drum_interior`): ``"circle"`` of ``diameter``;
+    ``"ellipse"`` with axes ``diameter`` and ``aspect * diameter``; ``"square"``, ``diameter``
+    wide and ``aspect * diameter`` high (0 < aspect <= 1). A circular wall is a body of fixed
+    shape (its cells are solid, no flux crosses them); an elliptic or square wall turns with
+    the drum and holds the bed by contact alone, as a blade does (:class:`ShapedBed` fills it).
+    ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
+    ``"random"`` one).
+
     The default remap limiter is superbee: at the flow step's Courant numbers (~1e-3) a less
     compressive limiter smears the free surface over several cells within a revolution, and
     the smeared, partly filled cells carry stress like a dense bed (a load-bearing halo that
     lifts the bed off the wall and stops it from rolling)."""
-    _sizes(dx, 12, diameter=diameter)
-    r = 0.5 * diameter + 2 * dx
+    require(shape in DRUM_SHAPES, "shape", shape, f"one of {DRUM_SHAPES}")
+    require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
+            "0 < aspect <= 1 [-] (1 for a circle)")
+    _sizes(dx, 12, diameter=diameter, minor_axis=aspect * diameter)
+    interior, circumradius = drum_interior(shape, diameter, aspect)
+    r = circumradius + 2 * dx
     grid = Grid.box([-r, -r], [r, r], dx)
-    wall = MovingBody(Complement(Circle((0.0, 0.0), 0.5 * diameter)), RigidMotion((0.0, 0.0)),
-                      moves_shape=False)
+    circle = shape == "circle"
+    wall = MovingBody(Complement(interior), RigidMotion((0.0, 0.0)), moves_shape=not circle)
     flow = GranularMechanics(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
                         hourglass=hourglass)
-    bed = DrumBed(RollingDrum(diameter), split, level=True)
+    if circle:
+        bed = DrumBed(RollingDrum(diameter), split, level=True, seed=seed)
+    else:
+        bed = ShapedBed(interior, (0.0, 0.0), split, seed=seed)
     return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety, params),
                  _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
 
