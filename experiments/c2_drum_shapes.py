@@ -1,0 +1,143 @@
+"""C2: drums of three cross-sections with the flow solver, and how their colour interface grows.
+
+Shows: the flow-solver drum (``jg.scenes.drum``; D = 0.1 m across, fill 0.4, 15 rpm, E = 1e5 Pa,
+Mohr-Coulomb phi = 25 deg, wall friction mu = 0.3, dx = 5 mm, float64) with a circular, an
+elliptic (aspect 0.6) and a square cross-section, coloured left / right, chi = 0 (the colours
+move by the remap alone: the interface is stretched by the flow and smeared by the scheme).
+Per save: the number of interface cells (0.49 < c < 0.51, ``jg.metrics.interface_cells``, as
+VALIDATION.md C2 counts them: a handful of cells at this mesh, where the remap keeps c sharp),
+the length of the c = 1/2 contour inside the bed (:func:`interface_length`), the mixing index M,
+the share of the bed in cells whose centre is more than half a cell inside the turning wall
+(the grid contact's penetration) and the bed's centre of mass. Fits the interface length after
+the first half revolution with a line and with an exponential (least squares on the length and
+on its logarithm) and prints the R^2 of each:
+VALIDATION.md expects linear growth in the circle and exponential growth in the ellipse.
+
+Run:  python experiments/c2_drum_shapes.py [--quick] [--out DIR]
+(--quick: one revolution; full: four). Writes DIR/c2/<shape>.h5, interface.png, snapshots.png
+and result.json; prints one row per shape and, last, one JSON line.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from common import PRECISION, log, start  # noqa: E402  (switches on x64)
+
+import jaxgran as jg  # noqa: E402
+
+SHAPES = (("circle", 1.0), ("ellipse", 0.6), ("square", 1.0))
+DIAMETER, DX, RPM = 0.1, 5e-3, 15.0  # [m], [m], [rev/min]
+SAVE = 0.25  # [s]
+
+
+def fits(t, n) -> dict:
+    """R^2 of a line and of an exponential fitted to the interface length ``n`` over ``t``."""
+    t, n = np.asarray(t, float), np.asarray(n, float)
+
+    def r2(y, fit):
+        return 1.0 - float(np.sum((y - fit) ** 2) / np.sum((y - y.mean()) ** 2))
+
+    line = np.polyval(np.polyfit(t, n, 1), t)
+    ok = n > 0
+    rate, log0 = np.polyfit(t[ok], np.log(n[ok]), 1)
+    return {"linear_r2": r2(n, line), "exponential_r2": r2(n[ok], np.exp(log0 + rate * t[ok])),
+            "exponential_rate_per_s": float(rate), "linear_slope_m_per_s": float(np.polyfit(t, n, 1)[0])}
+
+
+def interface_length(c, evf, grid) -> float:
+    """Length [m] of the c = 1/2 contour of the cell field ``c`` within the bed (cells with
+    evf > 1/2; c is set to NaN elsewhere, so the contour stops at the free surface and the wall)."""
+    from matplotlib import contour, figure
+
+    x, y = (np.asarray(a) for a in grid.cell_centers(jnp.float64)[:2])
+    field = np.where(np.asarray(evf) > 0.5, np.asarray(c), np.nan)
+    ax = figure.Figure().add_subplot()
+    cs = contour.QuadContourSet(ax, x, y, field, levels=[0.5])
+    return float(sum(np.sum(np.hypot(*np.diff(seg, axis=0).T)) for seg in cs.allsegs[0]))
+
+
+def measure(scene, params, traj) -> dict:
+    grid, wall = scene.grid, scene.motion.bodies[0]
+    x = grid.cell_centers(jnp.float64)
+    t = np.asarray(traj.t)
+    deep, com = [], []
+    for k, tk in enumerate(t):
+        evf = traj.evf[k]
+        inside_wall = wall.distance(x, float(tk), params) < -0.5 * grid.dx
+        deep.append(float(jnp.sum(evf * inside_wall) / jnp.sum(evf)))
+        com.append([float(jnp.sum(evf * xi) / jnp.sum(evf)) for xi in x])
+    cells = np.asarray(jg.metrics.interface_cells(traj))
+    n = np.asarray([interface_length(traj.conc[k, 0], traj.evf[k], grid) for k in range(len(t))])
+    m = np.asarray(traj.mechanics.m).sum(axis=(1, 2))
+    late = t >= 0.5 * 60.0 / RPM  # after the first half revolution (the start-up)
+    return {"t_s": t, "interface_cells": cells, "interface_length_m": n,
+            "M": np.asarray(jg.metrics.mixing_index(traj)),
+            "in_wall_fraction": np.asarray(deep), "centre_of_mass_m": np.asarray(com),
+            "mass_drift": float(np.max(np.abs(m / m[0] - 1.0))), **fits(t[late], n[late])}
+
+
+def main():
+    exp = start(__file__, __doc__)
+    revs = 1 if exp.quick else 4
+    t_end = revs * 60.0 / RPM
+    params = jg.Params(fill=0.4, E=1e5, rpm=RPM, phi=25.0, mu=0.3, rho=930.0, chi=0.0)
+    rows, trajs = {}, {}
+    for shape, aspect in SHAPES:
+        scene = jg.scenes.drum(diameter=DIAMETER, dx=DX, shape=shape, aspect=aspect,
+                               effects=("mechanics", "convection"), precision=PRECISION, params=params)
+        traj = exp.simulate(shape, scene, params, t_end, SAVE, h5=f"{shape}.h5")
+        rows[shape] = {"aspect": aspect, **measure(scene, params, traj)}
+        trajs[shape] = (scene, traj)
+        r = rows[shape]
+        log(f"[c2] {shape}: interface {1e3 * r['interface_length_m'][0]:.0f} -> "
+            f"{1e3 * r['interface_length_m'][-1]:.0f} mm, {r['interface_cells'][-1]} cells at 0.49-0.51, "
+            f"M {r['M'][-1]:.3f}, in wall {100 * r['in_wall_fraction'].max():.1f} %")
+    print(f"{'shape':>8} {'aspect':>6} {'L0 mm':>6} {'L end mm':>8} {'cells end':>9} {'lin R2':>7} "
+          f"{'exp R2':>7} {'exp rate 1/s':>12} {'M end':>6} {'in wall %':>9} {'mass drift':>10}")
+    for shape, r in rows.items():
+        print(f"{shape:>8} {r['aspect']:>6.2f} {1e3 * r['interface_length_m'][0]:>6.1f} "
+              f"{1e3 * r['interface_length_m'][-1]:>8.1f} {r['interface_cells'][-1]:>9d} "
+              f"{r['linear_r2']:>7.3f} {r['exponential_r2']:>7.3f} {r['exponential_rate_per_s']:>12.3f} "
+              f"{r['M'][-1]:>6.3f} {100 * r['in_wall_fraction'].max():>9.2f} {r['mass_drift']:>10.1e}")
+    figures(exp, rows, trajs)
+    exp.finish({"revolutions": revs, "dx_m": DX, "diameter_m": DIAMETER, "params": params.to_dict(),
+                "shapes": rows})
+
+
+def figures(exp, rows, trajs) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    for shape, r in rows.items():
+        ax[0].plot(r["t_s"], 1e3 * r["interface_length_m"], "o-", ms=3, label=shape)
+        ax[1].plot(r["t_s"], r["M"], "o-", ms=3, label=shape)
+    ax[0].set(xlabel="t [s]", ylabel="length of the c = 1/2 contour [mm]", yscale="log")
+    ax[1].set(xlabel="t [s]", ylabel="mixing index M [-]")
+    ax[0].legend()
+    fig.suptitle(f"flow-solver drums, D = {DIAMETER * 1e3:.0f} mm, dx = {DX * 1e3:g} mm, chi = 0")
+    fig.tight_layout()
+    fig.savefig(exp.path("interface.png"), dpi=110)
+    fig, axes = plt.subplots(1, len(trajs), figsize=(4 * len(trajs), 4))
+    for a, (shape, (scene, traj)) in zip(axes, trajs.items()):
+        lo = scene.grid.origin
+        hi = [o + n for o, n in zip(lo, scene.grid.lengths)]
+        img = np.where(np.asarray(traj.evf[-1]) > 0.5, np.asarray(traj.conc[-1, 0]), np.nan)
+        a.imshow(img.T, origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), cmap="coolwarm",
+                 vmin=0, vmax=1)
+        a.set(title=f"{shape}, t = {float(traj.t[-1]):g} s", xlabel="x [m]", ylabel="y [m]")
+    fig.tight_layout()
+    fig.savefig(exp.path("snapshots.png"), dpi=110)
+    plt.close("all")
+
+
+if __name__ == "__main__":
+    main()
