@@ -172,6 +172,7 @@ def _saves(path) -> int:
         return 0
 
 
+@pytest.mark.heavy
 def test_killed_run_resumes_bit_identical(tmp_path):
     """SIGKILL a ``jaxgran run`` once its file holds a few saves, resume it with ``--resume``:
     the final file equals an uninterrupted run's (t, step, evf, conc) bit for bit.

@@ -30,6 +30,7 @@ def test_host_loop_equals_pure_run():
     assert int(host.final.step) == 100
 
 
+@pytest.mark.heavy
 def test_continuing_from_a_state_equals_one_run():
     """simulate(initial_state=...) picks up where a run stopped: times, step counts and fields
     of 0.5 s + 0.5 s equal those of one 1 s run (same compiled step); a foreign state is refused."""

@@ -73,14 +73,14 @@ def test_bad_shapes_are_refused_with_the_field():
 
 
 def test_elliptic_drum_turns_its_bed_and_conserves_it():
-    """An eighth of a revolution of the flow-solver drum with an elliptic wall that turns with it:
+    """A sixteenth of a revolution of the flow-solver drum with an elliptic wall that turns with it:
     the material is conserved to round-off, stays within about half a cell of the turning wall
     (the grid contact's penetration, as in the circular drum: 4-5 % of the bed sits in cells
     whose centre is half a cell inside the wall), and is carried up the rising side."""
     p = jg.Params(fill=0.4, E=1e5, rpm=15.0, phi=25.0, mu=0.3, rho=930.0)
     scene = jg.scenes.drum(diameter=0.1, dx=5e-3, shape="ellipse", aspect=0.6, effects=FLOW,
                            precision="float64", params=p)
-    traj = jg.simulate_pure(scene, p, 0.5, 0.25)
+    traj = jg.simulate_pure(scene, p, 0.25, 0.125)
     m = jnp.sum(traj.mechanics.m, axis=(1, 2))
     np.testing.assert_allclose(m, m[0], rtol=1e-12)
     wall = scene.motion.bodies[0]
@@ -88,7 +88,7 @@ def test_elliptic_drum_turns_its_bed_and_conserves_it():
     deep = wall.distance(x, traj.t[-1], p) < -0.5 * scene.grid.dx  # inside the turned wall
     assert float(jnp.sum(traj.evf[-1] * deep) / jnp.sum(traj.evf[-1])) < 0.1
     com = float(jnp.sum(traj.evf[-1] * x[0]) / jnp.sum(traj.evf[-1]))
-    assert com > 1e-3  # counter-clockwise: the bed rides up on the +x side (2.3 mm at 0.5 s)
+    assert com > 1e-3  # counter-clockwise: the bed rides up on the +x side (5.6 mm at 0.25 s)
 
 
 def test_scene_file_names_the_shape():

@@ -245,6 +245,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     wall = MovingBody(Complement(interior), RigidMotion((0.0, 0.0)), moves_shape=not circle)
     flow = GranularMechanics(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
                         hourglass=hourglass)
+    bed: DrumBed | ShapedBed
     if circle:
         bed = DrumBed(RollingDrum(diameter), split, level=True, seed=seed)
     else:
