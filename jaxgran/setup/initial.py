@@ -230,6 +230,5 @@ class Region:
         shape = sum(((n, s) for n in grid.shape), ())
         evf = inside.reshape(shape).mean(axis=tuple(range(1, 2 * grid.dim, 2)))
         x = grid.cell_centers(dtype)[self.split_axis]
-        c = jnp.ones(grid.shape, dtype) if self.split_at is None else jnp.clip(
-            0.5 - (x - self.split_at) / grid.dx, 0.0, 1.0)
+        c = jnp.ones(grid.shape, dtype) if self.split_at is None else ramp(x - self.split_at, grid.dx)
         return State.create(jnp.asarray(evf, dtype), c.astype(dtype))

@@ -225,8 +225,10 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     ``shape``: the cross-section (:func:`drum_interior`): ``"circle"`` of ``diameter``;
     ``"ellipse"`` with axes ``diameter`` and ``aspect * diameter``; ``"square"``, ``diameter``
     wide and ``aspect * diameter`` high (0 < aspect <= 1). A circular wall is a body of fixed
-    shape (its cells are solid, no flux crosses them); an elliptic or square wall turns with
-    the drum and holds the bed by contact alone, as a blade does (:class:`ShapedBed` fills it).
+    shape (its cells are solid for the transport operators); an elliptic or square wall turns
+    with the drum and holds the bed by contact alone, as a blade does (:class:`ShapedBed` fills
+    it). Either way the flow's remap is held by contact only: at dx = 5 mm 5-10 % of the bed
+    sits over half a cell inside the wall (``experiments/c2_drum_shapes.py``).
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
     ``"random"`` one).
 
