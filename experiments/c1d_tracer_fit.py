@@ -6,8 +6,10 @@ faster than the DEM (its numerical diffusion), so a chi fitted through it measur
 Tracers (jaxgran.transport.tracer_mixing) have no numerical diffusion; binned on the DEM's 5 mm
 bins with the DEM's particle density they carry its finite-sample variance.
 
-Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, fill 0.4, E = 1e5 Pa, phi = 25 deg, mu = 0.3,
-rho = 930, d_p = 2 mm) at dx = 3.5 mm, one revolution to steady rolling, the flow frozen as its
+Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, fill 0.4, wall friction mu = 0.3, rho = 930,
+d_p = 2 mm) with the flow material of ``--material-file`` (default ``mu_i_glass_beads.json``:
+mu(I) with Jop et al.'s glass beads, not fitted, at the converged setting of b1_convergence.py,
+dx = d_p = 2 mm, E = 1e5 Pa), one revolution to steady rolling, the flow frozen as its
 mean over the next half revolution (velocity, shear rate of the mean velocity, evf). Tracers:
 uniform over the bed (evf >= 1/2), as many per area as the DEM has particles (2136 in
 0.4 pi R^2 for drum40; 2317 small + 273 large for seg40), tracer step 0.01 s (RK4 advection +
@@ -27,14 +29,14 @@ noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_
 I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
 start at the DEM's floor.
 
-Measured (full run, 2 cores): floor M = 0.08 / 0.13 / 0.19 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 /
-0.64); chi = 0.37, RMSE 0.045 (the soft loss is flat to its noise over chi = 0.33-0.37, where the
-rejections and bin selections that flip with chi make it piecewise smooth). Poisson-placed point
-tracers give a random-mixture I of 0.40 on these bins, above the DEM's 0.30; without the
-correction above l_seg = 1.7 mm fitted I = 0.63 / 0.67 / 0.68 / 0.68 (see the README for the
-corrected fit).
+Measured (full run, 2 cores, ~5 min; the README's table): floor M = 0.14 / 0.17 / 0.29 at
+1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the colours; chi = 0.15,
+RMSE 0.034; l_seg = 1.05 mm, RMSE 0.035. The soft loss is flat to its noise near the
+optimum (the rejections and bin selections that flip with chi make it piecewise smooth):
+the scan brackets the minimum, Adam refines it.
 
-Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file out/b1c/calibrated.json]
+Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file FILE]
+(FILE: default mu_i_glass_beads.json; or out/b1c/calibrated.json from b1c_calibrate_mu_i.py)
 Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
 scan.png (M vs t for the chi scan), loss_chi.png (loss vs log10 chi, scan and Adam path),
 fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40).
@@ -59,6 +61,7 @@ from jaxgran.io import plot
 from jaxgran.mechanics.lagrangian import stable_dt
 from jaxgran.transport import tracer_mixing as tm
 
+MATERIAL_FILE = Path(__file__).resolve().parent / "mu_i_glass_beads.json"
 PERIOD = 4.0  # [s] at 15 rpm
 RADIUS = 0.035  # [m]
 PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, fill=0.4, d_p=2e-3)
@@ -79,17 +82,15 @@ def flow_run(exp, dx, params, material):
 
 
 def flow_settings(exp):
-    """(dx [m], Params, material, numerical settings for the calibration file): Mohr-Coulomb
-    phi = 25 deg at dx = 3.5 mm (D / 20) by default; with ``--material-file`` (the
-    ``calibrated.json`` of b1c_calibrate_mu_i.py) its mu(I) material at its dx and E."""
-    path = exp.args.material_file
-    if path is None:
-        dx = 5e-3 if exp.quick else 3.5e-3
-        return dx, PARAMS, "mohr_coulomb", {"material": "mohr_coulomb", "dx_per_diameter": dx / (2 * RADIUS)}
-    m = json.loads(Path(path).read_text())
+    """(dx [m], Params, material, numerical settings for the calibration file, origin): the
+    flow material of ``--material-file`` (default ``mu_i_glass_beads.json``: mu(I) with Jop et
+    al.'s glass beads at dx = d_p = 2 mm, E = 1e5 Pa, b1_convergence's converged setting; or
+    the ``calibrated.json`` of b1c_calibrate_mu_i.py) at its dx and E (5 mm with --quick)."""
+    m = json.loads(Path(exp.args.material_file).read_text())
     params = PARAMS.replace(E=m["E_Pa"], mu_s=m["mu_s"], mu_2=m["mu_2"], I_0=m["I_0"])
     dx = 5e-3 if exp.quick else m["dx_m"]
-    return dx, params, m["material"], {"material": m["material"], "dx_per_d_p": dx / params.d_p}
+    numerical = {"material": m["material"], "dx_per_d_p": m["dx_m"] / params.d_p}
+    return dx, params, m["material"], numerical, m["origin"]
 
 
 def at_rev(t, y, revs):
@@ -250,9 +251,10 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
 
 def main():
     exp = start(__file__, __doc__, lambda p: p.add_argument(
-        "--material-file", default=None, help="the calibrated.json of b1c_calibrate_mu_i.py (mu(I) flow)"))
+        "--material-file", default=str(MATERIAL_FILE),
+        help="the flow material: mu_i_glass_beads.json (default) or b1c_calibrate_mu_i.py's calibrated.json"))
     quick = exp.quick
-    dx, params, material, numerical = flow_settings(exp)
+    dx, params, material, numerical, origin = flow_settings(exp)
     flow = flow_run(exp, dx, params, material)
     res40, (t, M_fit, M_dem) = drum40(exp, flow, 80 if quick else 240, 4 if quick else 25)
     res_seg, (ts, I_fit, I_dem) = seg40(exp, flow, res40["fit"]["chi"], 80 if quick else 320,
@@ -271,8 +273,6 @@ def main():
     keys = ("phi", "mu", "rho", "nu", "psi", "cohesion") + (
         ("mu_s", "mu_2", "I_0", "rho_s", "d_p") if material == "mu_i" else ())
     solid = {k: params.to_dict()[k] for k in keys}
-    origin = ("mu(I) mu_s, I_0 from b1c_calibrate_mu_i.py (drum40's angle and profile)" if material == "mu_i"
-              else "phi from the B1 probe's angle at dx = 3.5 mm")
     calibration = {"params": {**solid, "chi": res40["fit"]["chi"], "l_seg": res_seg["fit"]["l_seg_m"]},
                    "fitted_on": f"drum40 (chi), seg40 (l_seg); {origin}",
                    "numerical": {**numerical, "E_Pa": params.E, "tracer_dt_s": DT}}

@@ -2,16 +2,18 @@
 
 The drum40 set-up through the calibrated prediction pipeline of ``predict_drum.py`` (flow
 solver to steady rolling, frozen mean flow, random-walk tracers, M around P on the DEM's 5 mm
-bins): one frozen flow (Mohr-Coulomb does not depend on d_p), then the mixing of grains of
-d_p = 1.3 mm (the literature drum that drum40 enlarged) and 2 mm (drum40) with the chi of
-``experiments/calibrated_params.json`` unchanged. Two samplings: as the DEM would count each
-size (as many tracers as a 10 mm slab holds grains, so 1.3 mm grains give 3.6 times more), and
-with the same tracer count for both, so that only D differs.
+bins) for grains of d_p = 1.3 mm (the literature drum that drum40 enlarged) and 2 mm (drum40)
+with the material and chi of ``experiments/calibrated_params.json`` unchanged. The grain size
+enters twice: the flow (mu(I)'s inertial number and its mesh rule dx = d_p: one flow per size)
+and D = chi gamma_dot d_p^2. Two samplings: as the DEM would count each size (as many tracers
+as a 10 mm slab holds grains, so 1.3 mm grains give 3.6 times more), and with the same tracer
+count for both.
 
-Expectation: D scales with d_p^2, so 1.3 mm grains diffuse 0.42 times as fast; convection
-(the same flow) mixes both alike.
+Expectation: D scales with d_p^2, so 1.3 mm grains diffuse about 0.42 times as fast (times the
+ratio of their shear rates); the flow itself changes little with d_p.
 
 Run:  python experiments/c1e_particle_size.py [--quick] [--out DIR]
+(--quick: one revolution, on meshes 2.5 x coarser than the mesh rule's)
 Writes DIR/c1e/result.json and mixing.png; prints M at 1 / 2 / 3 revolutions and, last, JSON.
 """
 
@@ -38,12 +40,13 @@ def main():
     exp = start(__file__, __doc__)
     cal = json.loads(CALIBRATION.read_text())
     params = jg.Params(**cal["params"])
-    flow, period = frozen(0.07, 0.4, 15.0, params)
+    numerical = dict(cal["numerical"], **({"dx_per_d_p": 2.5} if exp.quick else {}))
     revs = 1.0 if exp.quick else 3.0
     same_depth = DEPTH * (SIZES[0] / SIZES[1]) ** 3  # the 2 mm count, in 1.3 mm grains
     curves, rows = {}, {}
     for d in SIZES:
         p = params.replace(d_p=d)
+        flow, period = frozen(0.07, 0.4, 15.0, p, numerical)
         for label, depth in (("DEM count", DEPTH), ("equal count", same_depth if d == SIZES[0] else DEPTH)):
             if label == "equal count" and d == SIZES[1]:
                 continue  # the same run as its DEM count

@@ -2,7 +2,7 @@
 flow as it evolves (issue 12 item 3), and what each costs per revolution.
 
 Set-up: the prediction pipeline's drum40 (``predict_drum.py``: D = 0.07 m, 15 rpm, 40 % fill,
-dx = D / 20, E = 1e5 Pa, the calibrated phi, mu, chi of ``experiments/calibrated_params.json``).
+the flow material, mesh rule and chi of ``experiments/calibrated_params.json``, E = 1e5 Pa).
 The flow solver turns one revolution from rest to steady rolling and then goes on for three
 more, saving every 0.05 s. Tracers coloured x < 0 (as many as the DEM's 2136 grains, M around P
 on its 5 mm bins, tracer step 0.01 s) then follow the three revolutions twice, with the same
@@ -30,13 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from common import PRECISION, dem_csv, start  # noqa: E402  (switches on x64)
-from predict_drum import CALIBRATION, DX_PER_D, PER_SAVE, TRACER_DT, E  # noqa: E402
+from common import dem_csv, start  # noqa: E402  (switches on x64)
+from predict_drum import CALIBRATION, PER_SAVE, TRACER_DT, E, flow_scene  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
 from jaxgran.analysis.tracers import binned_mixing_index  # noqa: E402
 from jaxgran.io import plot  # noqa: E402
-from jaxgran.mechanics.lagrangian import stable_dt  # noqa: E402
 from jaxgran.transport import tracer_mixing as tm  # noqa: E402
 
 DIAMETER, PERIOD, N_GRAINS, SMOOTH = 0.07, 4.0, 2136, 0.25
@@ -45,11 +44,9 @@ DIAMETER, PERIOD, N_GRAINS, SMOOTH = 0.07, 4.0, 2136, 0.25
 def main():
     exp = start(__file__, __doc__)
     revs = 1 if exp.quick else 3
-    params = jg.Params(**json.loads(CALIBRATION.read_text())["params"]).replace(rpm=15.0, fill=0.4, E=E)
-    dx = DIAMETER * DX_PER_D
-    dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
-    scene = jg.scenes.drum(diameter=DIAMETER, dx=dx, effects=("mechanics", "convection"), dt=dt,
-                           precision=PRECISION)
+    cal = json.loads(CALIBRATION.read_text())
+    params = jg.Params(**cal["params"]).replace(rpm=15.0, fill=0.4, E=E)
+    scene, dx = flow_scene(DIAMETER, params, cal["numerical"])
     save = TRACER_DT * PER_SAVE
     per_rev = int(round(PERIOD / save))  # one compiled chunk per revolution, compiled by the spin-up
     spin = jg.simulate(scene, params, PERIOD, save, chunk_saves=per_rev, progress=False)

@@ -4,8 +4,9 @@ written by a full run of ``c1d_tracer_fit.py``), unchanged: the numerical settin
 here, never tuned per case.
 
 Pipeline (the one c1d fits through): the flow solver (``jg.scenes.drum``, E = 1e5 Pa
-stiffness-scaled; the material and mesh rule of the calibration file's "numerical" entry:
-Mohr-Coulomb at dx = D / 20, or mu(I) at dx = d_p) turns one revolution from rest to steady rolling; the flow
+stiffness-scaled; the material and mesh rule of the calibration file's "numerical" entry: today
+mu(I) at dx = d_p, so a drum of smaller grains runs on a finer mesh; a file with
+"dx_per_diameter" gives dx = that x D) turns one revolution from rest to steady rolling; the flow
 is frozen as its mean over the next half revolution; tracers carry the colours (or the two
 sizes) with the random walk D = chi gamma_dot d_p^2 (and percolation l_seg for --seg), as many
 as a DEM slab of ``--depth`` holds grains at solid fraction 0.62, binned as the DEM's particles
@@ -38,23 +39,28 @@ from jaxgran.mechanics.lagrangian import stable_dt  # noqa: E402
 from jaxgran.transport import tracer_mixing as tm  # noqa: E402
 
 CALIBRATION = Path(__file__).resolve().parent / "calibrated_params.json"
-E, DX_PER_D, SOLID_FRACTION = 1e5, 1.0 / 20.0, 0.62  # numerical settings, fixed for every case
+E, SOLID_FRACTION = 1e5, 0.62  # [Pa], the stiffness for every case; the DEM beds' solid fraction [-]
 TRACER_DT, PER_SAVE = 0.01, 5  # [s], steps per save
 
 
-def frozen(diameter, fill, rpm, params, numerical=None):
-    """The flow solver's drum to steady rolling; its mean flow over the next half revolution.
-    ``numerical``: the calibration file's flow settings (material, and dx per drum diameter or
-    per grain size d_p); default the Mohr-Coulomb flow at dx = D / 20."""
-    numerical = numerical or {"material": "mohr_coulomb", "dx_per_diameter": DX_PER_D}
+def flow_scene(diameter, params, numerical):
+    """The flow solver's drum of ``diameter`` [m] with the calibration file's numerical settings
+    ``numerical`` (material; dx per grain size d_p, or per drum diameter): (scene, dx [m])."""
     if "dx_per_d_p" in numerical:
         dx = numerical["dx_per_d_p"] * float(params.d_p)
     else:
         dx = diameter * numerical["dx_per_diameter"]
-    p = params.replace(rpm=rpm, fill=fill, E=E)
-    dt = 0.9 * float(stable_dt(E, p.nu, p.rho, dx, 0.5))
+    dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
     scene = jg.scenes.drum(diameter=diameter, dx=dx, effects=("mechanics", "convection"), dt=dt,
                            precision=PRECISION, material=numerical.get("material", "mohr_coulomb"))
+    return scene, dx
+
+
+def frozen(diameter, fill, rpm, params, numerical):
+    """The flow solver's drum (:func:`flow_scene`) turned one revolution from rest to steady
+    rolling, and its mean flow over the next half revolution; with the period [s]."""
+    p = params.replace(rpm=rpm, fill=fill, E=E)
+    scene, _ = flow_scene(diameter, p, numerical)
     period = 60.0 / rpm
     traj = jg.simulate(scene, p, 1.5 * period, period / 80, progress=False)
     return tm.frozen_flow(traj, 0.5 * period, radius=0.5 * diameter), period
@@ -92,7 +98,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     cal = json.loads(CALIBRATION.read_text())
     params = jg.Params(**cal["params"]).replace(d_p=a.d_p)
-    flow, period = frozen(a.diameter, a.fill, a.rpm, params, cal.get("numerical"))
+    flow, period = frozen(a.diameter, a.fill, a.rpm, params, cal["numerical"])
     revs = a.revs or (4.0 if a.seg else 3.0)
     if not a.seg:
         t, index = mixing_curve(flow, period, params, a.d_p, a.depth, a.bin, revs)

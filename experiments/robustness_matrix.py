@@ -60,7 +60,7 @@ E_SCALED = 1e5  # stiffness scaling of the flow drum [Pa]
 COARSEST = DIAMETER / 12  # the drum scenes' coarsest allowed dx [m]
 FLOW_DX, FLOW_FINE = 5e-3, 2e-3  # [m]
 TRANSPORT_DX, TRANSPORT_FINE = 2e-3, 1e-3  # [m]
-TRANSPORT_DT, CH_DT = 0.01, 0.005  # [s] at 15 rpm (Cahn-Hilliard: its sub-step cap at zeta = 8)
+TRANSPORT_DT, CH_DT = 0.01, 0.005  # [s] at 15 rpm (Cahn-Hilliard: within its sub-step cap at zeta = 8)
 FLOW_EFFECTS = ("mechanics", "convection", "diffusion")
 MIX_EFFECTS = ("diffusion", "percolation", "convection")
 CH_EFFECTS = ("diffusion", "cahn_hilliard", "convection")
@@ -185,6 +185,16 @@ CASES = (
     _flow("refusal/fill=100%", ("fill", 1.0), expect="refused", default=True),
     _transport("refusal/dx>D/12", dx=DIAMETER / 11, expect="refused", default=True),
 )
+
+
+def step_cap(case: Case, effect: str) -> tuple[float, int]:
+    """The largest transport step [s] that ``scene_of`` lets ``case`` take for ``effect``'s
+    stability limit at t = 0 (0.8 x the scheme's sub-step cap x that limit), and the cap."""
+    params = case.base.replace(**dict(case.changes))
+    scene = scene_of(case, params)
+    kin, state = setup(scene, params)
+    n = scene.scheme.max_substeps
+    return 0.8 * n * float(stable_substeps(scene, state, params, kin)[effect]), n
 
 
 def scene_of(case: Case, params: jg.Params):
@@ -458,6 +468,8 @@ def revision() -> str:
 def document(records: list[Record], quick: bool, wall_s: float) -> str:
     """docs/robustness.md: the cases, the criteria, the command, the table and the failures."""
     n_ok = sum(r.passed for r in records)
+    ch_case = next(c for c in CASES if c.name == "transport/CH zeta=8")
+    ch_cap, max_sub = step_cap(ch_case, "cahn_hilliard")
     mode = "quick mode, a tenth of a revolution per case" if quick else "full mode, one revolution per case"
     out = [
         "# Robustness: the hard-case matrix",
@@ -485,7 +497,8 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         f"{1e3 * TRANSPORT_DX:g} mm, effects diffusion + percolation + convection, dt = "
         f"{TRANSPORT_DT:g} s at 15 rpm and 15 / rpm times that above, chi = 0.1, l_seg = 0.1 mm, "
         "float64); the CH cases use diffusion + cahn_hilliard + convection with b_seg = 0.03 and "
-        f"dt = {CH_DT:g} s (zeta = 8 needs under 0.0097 s at 16 sub-steps). The coarsest dx is "
+        f"dt = {CH_DT:g} s (zeta = 8 allows under {ch_cap:.2g} s: 0.8 x {max_sub} sub-steps of its "
+        "limit at t = 0; a case's step is cut to that where it is larger). The coarsest dx is "
         f"D / 12, the finest {1e3 * TRANSPORT_FINE:g} mm (the finest mesh of experiment C1). The "
         "prescribed kinematics are those of the rolling regime: at Froude 3 the case checks the "
         "numerics only (a real drum centrifuges there; `RollingDrum` does not refuse the speed).",
