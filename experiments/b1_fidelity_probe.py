@@ -44,13 +44,13 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
         hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
-        slip_width: float = 0.0, loose_width: float = 0.0, node_ramp: float = 0.0):
+        slip_width: float = 0.0, loose_width: float = 0.0):
     """One drum run of ``revs`` revolutions: (row of the table, mean nodal velocity and mean
     evf of the last half revolution). ``material_params``: Params fields of the material set
     beside phi (e.g. mu(I)'s mu_s, I_0). The numerical knobs (hourglass, bulk viscosity, field
-    limiter, a step ``dt_factor`` times the default, the smoothing widths of contact [m/s^2],
-    loose fill [-] and the nodes' mass ramp [-]; 0: the sharp switches, the default) are there
-    to show what each changes, never to fit the DEM."""
+    limiter, a step ``dt_factor`` times the default, the smoothing widths of contact [m/s^2]
+    and loose fill [-]; 0: the sharp switches, the default) are there to show what each
+    changes, never to fit the DEM."""
     import dataclasses
 
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=0.4).replace(**(material_params or {}))
@@ -58,7 +58,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
                            material=material, hourglass=hourglass)
     scene = dataclasses.replace(scene, dt=scene.dt * dt_factor, motion=dataclasses.replace(
         scene.motion, bulk_viscosity=bulk_viscosity, field_limiter=field_limiter,
-        approach_width=approach_width, slip_width=slip_width, loose_width=loose_width, node_ramp=node_ramp))
+        approach_width=approach_width, slip_width=slip_width, loose_width=loose_width))
     if staircase:
         scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, staircase_contact=True))
     if stick:
@@ -113,8 +113,6 @@ def main(argv=None):
                     help="contact stick/slip width [m/s^2] (0: sharp; 5: the smooth option)")
     ap.add_argument("--loose-width", type=float, default=0.0,
                     help="loose-fill corner width [-] (0: sharp; 5e-3: the smooth option)")
-    ap.add_argument("--node-ramp", type=float, default=0.0,
-                    help="nodal-mass ramp of the velocity [-] (0: sharp; a fraction of a full node's mass)")
     a = ap.parse_args(argv)
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
@@ -126,8 +124,7 @@ def main(argv=None):
             r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
                       hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
                       field_limiter=a.field_limiter, dt_factor=a.dt_factor,
-                      approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width,
-                      node_ramp=a.node_ramp)
+                      approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
@@ -136,7 +133,7 @@ def main(argv=None):
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,
                       "approach_width": a.approach_width, "slip_width": a.slip_width,
-                      "loose_width": a.loose_width, "node_ramp": a.node_ramp,
+                      "loose_width": a.loose_width,
                       "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "rows": rows}))
 
 

@@ -16,7 +16,7 @@ from jaxgran import bed
 from jaxgran.core.grid import Grid
 from jaxgran.mechanics.contact import apply_contact
 from jaxgran.mechanics.granular import GranularMechanics
-from jaxgran.mechanics.lagrangian import loose_relaxation, node_weight
+from jaxgran.mechanics.lagrangian import loose_relaxation
 
 X_RANGE = (-0.02125, 0.02625)
 
@@ -66,33 +66,6 @@ def test_loose_width_rounds_only_the_corner():
     np.testing.assert_allclose(smooth[:2], sharp[:2], rtol=1e-6)
     assert float(smooth[4]) == 1.0 and float(smooth[5]) == 1.0  # a connected cell keeps its stress
     assert float(sharp[2]) == 1.0 > float(smooth[2])
-
-
-def test_node_weight_is_a_c1_ramp_from_no_mass_to_the_ramp_mass():
-    grid = Grid((4, 4), 5e-3)
-    full = 930.0 * grid.cell_volume  # a full node's mass
-    mass = jnp.linspace(0.0, 0.02 * full, 401)
-    w = node_weight(mass, 930.0, grid, 0.01)
-    assert float(w[0]) == 0.0 and float(w[200]) == 1.0 and bool(jnp.all(w[200:] == 1.0))
-    assert bool(jnp.all(jnp.diff(w) >= 0))  # monotone
-    np.testing.assert_allclose(float(w[100]), 0.5, rtol=1e-12)  # the smoothstep's midpoint
-    slope = jax.vmap(jax.grad(lambda m: node_weight(m, 930.0, grid, 0.01)))(mass)
-    top = float(jnp.max(slope))
-    assert abs(float(slope[200])) <= 1e-9 * top and float(slope[1]) <= 0.05 * top  # flat at both ends
-    assert float(node_weight(jnp.asarray(1e-13 * 0.01 * full), 930.0, grid, 0.01)) == 0.0  # no 1/m^2 blow-up
-
-
-def test_node_ramp_conserves_the_drum_and_refuses_bad_values():
-    base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
-    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
-    scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, node_ramp=0.01))
-    traj = jg.simulate_pure(scene, base, 400 * scene.dt, 400 * scene.dt)
-    m = np.asarray(traj.mechanics.m)
-    assert abs(m[-1].sum() / m[0].sum() - 1) <= 1e-12
-    vel = np.asarray(traj.mechanics.vel)
-    assert np.isfinite(vel).all() and np.abs(vel).max() > 0
-    with pytest.raises(jg.ParameterError, match="node_ramp"):
-        GranularMechanics(node_ramp=0.9)
 
 
 @pytest.mark.parametrize("field", ["approach_width", "slip_width", "loose_width"])

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from ..core import stencils
 from ..core.grid import Grid
 from ..transport import advection as remap
-from .lagrangian import nodal_mass, node_weight
+from .lagrangian import nodal_mass
 
 
 def face_velocities(vel, grid: Grid):
@@ -92,16 +92,14 @@ def _close(x, grid: Grid):
 
 @jax.named_call
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
-               field_limiter: str | None = None, node_ramp: float = 0.0):
+               field_limiter: str | None = None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
         vel: nodal velocity [m/s] ``(*node_shape, dim)``; evf: ``shape``; fields: per-material
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
             rho: material density [kg/m^3] (uniform); limiter: for evf (the material interface);
-            field_limiter: for the cell fields and the nodal velocity (default ``limiter``);
-            node_ramp: as in :func:`jaxgran.mechanics.lagrangian.lagrangian_step` (the velocity
-            of a node with next to no mass: a switch at 1e-12 of the largest nodal mass for 0).
+            field_limiter: for the cell fields and the nodal velocity (default ``limiter``).
     Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
     fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
@@ -110,14 +108,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     mom = mass_n[..., None] * _distinct(vel, grid)
     fl = field_limiter or limiter
     tiny = 1e-12 * jnp.max(mass_n)
-
-    def velocity(mom_, mass_):
-        if node_ramp > 0:
-            w = node_weight(mass_, rho, grid, node_ramp)
-            safe = jnp.where(w > 0, mass_, 1.0)
-            return jnp.where((w > 0)[..., None], (w / safe)[..., None] * mom_, 0.0)
-        live = (mass_ > tiny)[..., None]
-        return jnp.where(live, mom_ / jnp.where(live, mass_[..., None], 1.0), 0.0)
     face_u = face_velocities(vel, grid)
     axes = list(range(grid.dim))
 
@@ -134,7 +124,8 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                 dual_cr = dual_flux(courant, grid, a)
                 # nodes with next to no mass have no velocity to carry (and 1/mass^2 in the
                 # reverse pass would overflow): the same relative threshold as the final velocity
-                v = velocity(mom_, mass_)
+                live = (mass_ > tiny)[..., None]
+                v = jnp.where(live, mom_ / jnp.where(live, mass_[..., None], 1.0), 0.0)
                 v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
@@ -148,5 +139,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     else:
         carry = jax.lax.cond(parity % 2 == 0, run(axes), run(axes[::-1]), carry)
     evf, fields, mass_n, mom, fluxes = carry
-    return _close(velocity(mom, mass_n), grid), evf, fields, fluxes
+    vel = jnp.where((mass_n > tiny)[..., None], mom / jnp.where(mass_n > tiny, mass_n, 1.0)[..., None], 0.0)
+    return _close(vel, grid), evf, fields, fluxes
 

@@ -37,7 +37,6 @@ from .lagrangian import (
     lagrangian_step,
     loose_relaxation,
     nodal_mass,
-    node_weight,
     stable_dt,
 )
 
@@ -122,11 +121,6 @@ class GranularMechanics(Motion):
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
-        node_ramp: fraction [-] of a full node's mass ``rho dx^dim`` below which a node's
-            velocity is weighted down to 0 with its mass (:func:`jaxgran.mechanics.lagrangian.node_weight`),
-            so that a node at the material's frontier starts to move continuously as its cells
-            fill; 0: the sharp switches (a node moves above 1e-9 of the largest nodal mass,
-            is held below, and one without mass is zeroed after contact).
     """
 
     bodies: tuple = ()
@@ -148,7 +142,6 @@ class GranularMechanics(Motion):
     approach_width: float = 0.0
     slip_width: float = 0.0
     loose_width: float = 0.0
-    node_ramp: float = 0.0
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -181,8 +174,6 @@ class GranularMechanics(Motion):
             require(is_number(value) and 0 <= value <= 100, name, value, f"0 <= {name} <= 100 [m/s^2]")
         require(is_number(self.loose_width) and 0 <= self.loose_width <= 0.1, "loose_width",
                 self.loose_width, "0 <= loose_width <= 0.1 [-]")
-        require(is_number(self.node_ramp) and 0 <= self.node_ramp <= 0.5, "node_ramp", self.node_ramp,
-                "0 <= node_ramp <= 0.5 [-]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a motion that does not fit ``grid``."""
@@ -281,7 +272,7 @@ class GranularMechanics(Motion):
         new, gamma_dot = lagrangian_step(
             flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
             hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
-            bulk_viscosity=self.bulk_viscosity, node_ramp=self.node_ramp,
+            bulk_viscosity=self.bulk_viscosity,
         )
         mass = nodal_mass(flow.m, params.rho, grid)
         x = grid.nodes(evf.dtype)
@@ -298,10 +289,7 @@ class GranularMechanics(Motion):
             force = force + f
             axis = body.motion.axis
             torques.append(contact.torque(f, grid, body.motion.center, axis))
-        if self.node_ramp > 0:
-            vel = jnp.where(fixed, 0.0, node_weight(mass, params.rho, grid, self.node_ramp)[..., None] * vel)
-        else:
-            vel = jnp.where(fixed | (mass <= 0)[..., None], 0.0, vel)
+        vel = jnp.where(fixed | (mass <= 0)[..., None], 0.0, vel)
         torque = jnp.stack(torques) if torques else jnp.zeros((0,), vel.dtype)
         new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype),
                                   gamma_dot=gamma_dot)
@@ -319,8 +307,7 @@ class GranularMechanics(Motion):
         carried = [] if self.subcycled else [state.conc]
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                            limiter=limiter, field_limiter=self.field_limiter,
-                                            node_ramp=self.node_ramp)
+                                            limiter=limiter, field_limiter=self.field_limiter)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)

@@ -134,17 +134,6 @@ def nodal_mass(evf, rho, grid: Grid):
     return scatter(jnp.repeat(cell[..., None], 2**grid.dim, axis=-1), grid)
 
 
-def node_weight(mass, rho, grid: Grid, ramp: float):
-    """Weight [-] of a node's velocity by its mass: the C1 smoothstep ``3 s^2 - 2 s^3`` of
-    ``s = mass / (ramp rho dx^dim)`` clipped to [0, 1] (1 from ``ramp`` of a full node's mass
-    up, 0 at no mass), and exactly 0 below 1e-12 of that mass (where the reverse pass of
-    ``momentum / mass`` would overflow). A node whose neighbouring cells fill from empty gains
-    its velocity continuously, so the flow, and gradients through it, do not jump when the
-    parameters move the frontier of the material (issue 16)."""
-    s = jnp.clip(mass / (ramp * rho * grid.cell_volume), 0.0, 1.0)
-    return jnp.where(s > 1e-12, s * s * (3.0 - 2.0 * s), 0.0)
-
-
 def velocity_gradient(vel, grid: Grid):
     """L_ij = dv_i/dx_j at the cell centres [1/s], ``(*shape, dim, dim)``."""
     return jnp.einsum("...ki,kj->...ij", gather(vel, grid), jnp.asarray(shape_gradients(grid), vel.dtype))
@@ -270,7 +259,6 @@ def lagrangian_step(
     damping: float = 0.0,
     mass_fraction=None,
     bulk_viscosity: float = 0.0,
-    node_ramp: float = 0.0,
 ):
     """One explicit Lagrangian step on the fixed grid.
 
@@ -285,9 +273,6 @@ def lagrangian_step(
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
         mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (see :func:`bulk_viscous_stress`).
-        node_ramp: 0: a node moves when its mass exceeds 1e-9 of the largest nodal mass and is
-            held at rest below (a switch); > 0: its velocity is weighted by
-            :func:`node_weight` (a fraction [-] of a full node's mass).
     Returns (MechanicsState, plastic shear rate per cell [1/s]); the stress is updated from the
     velocities at the start of the step (leapfrog).
     """
@@ -300,15 +285,9 @@ def lagrangian_step(
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
     force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
     tiny = jnp.finfo(mass.dtype).tiny
-    if node_ramp > 0:
-        w = node_weight(mass, rho, grid, node_ramp)
-        has = w > 0
-        acc = jnp.where(has[..., None], force / jnp.where(has, mass, 1.0)[..., None], 0.0)
-        vel = jnp.where(fixed, 0.0, w[..., None] * (1.0 - damping) * (state.vel + dt * acc))
-    else:
-        occupied = mass > 1e-9 * jnp.max(mass)
-        acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
-        vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
+    occupied = mass > 1e-9 * jnp.max(mass)
+    acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
+    vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
     eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
     stress = stress.astype(state.stress.dtype)
     return dataclasses.replace(state, vel=vel, stress=stress, eps_p=eps_p), gamma_dot
