@@ -5,13 +5,14 @@ Shows: the flow drum (D = 0.07 m, dx = 5 mm, E = 1e5 Pa, 30 rpm, phi = 25 deg, m
 the final mixing index M [-], the derivative with respect to phi, mu, rpm and fill (and, for
 the material "mu_i", mu_s, mu_2, I_0 and mu) by reverse mode (``jax.jacrev``, the rows of
 ``jax.grad``) and forward mode (``jax.jacfwd``, one ``jax.jvp`` per parameter) against
-central differences with steps h and 2h; once with the sharp contact
-and loose-fill switches (all widths 0) and once with the smooth forms (the widths of
-``SMOOTH``). The full mode also runs B1's flow probe (15 rpm, 2 revolutions) with each set
-of widths: what the smoothing changes in the angle, the flowing-layer thickness and the top
-downslope speed.
+central differences with steps h and 2h; once with the sharp contact and loose-fill switches
+(all widths 0) and once with the smooth forms (``--widths``, default ``SMOOTH``: 20 m/s^2 for
+the approach and slip switches, 3.7 mm/s at this step, and 0.02 of fill for the loose-fill
+corner; ``--widths 5 5 5e-3`` is the narrower set of docs/theory.md). The full mode also runs
+B1's flow probe (15 rpm, 2 revolutions) with each set of widths: what the smoothing changes in
+the angle, the flowing-layer thickness and the top downslope speed.
 
-Run:  python experiments/g1_gradient_check.py [--quick] [--out DIR]
+Run:  python experiments/g1_gradient_check.py [--quick] [--out DIR] [--widths A S L]
 (--quick: 400 flow steps, phi and mu only, no flow probe). Writes DIR/g1/result.json; prints
 one table row per (form, material, parameter, output) and, last, one JSON line.
 """
@@ -32,8 +33,10 @@ from jaxgran import bed
 DX, E, RPM = 5e-3, 1e5, 30.0
 X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
 SHARP = {"approach_width": 0.0, "slip_width": 0.0, "loose_width": 0.0}
-SMOOTH = {"approach_width": 5.0, "slip_width": 5.0, "loose_width": 5e-3}  # [m/s^2], [m/s^2], [-]
-STEP = {"phi": 0.05, "mu": 1e-3, "rpm": 0.05, "fill": 1e-3, "mu_s": 1e-3, "mu_2": 1e-3, "I_0": 1e-3}
+SMOOTH = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}  # [m/s^2], [m/s^2], [-]
+# fill: the final angle's third derivative in fill is large on the 1e-3 scale (slopes -11 to -17
+# over 4e-3 with SMOOTH), so its central differences need the finer step
+STEP = {"phi": 0.05, "mu": 1e-3, "rpm": 0.05, "fill": 2.5e-4, "mu_s": 1e-3, "mu_2": 1e-3, "I_0": 1e-3}
 
 
 def drum(material: str, widths: dict):
@@ -83,7 +86,10 @@ def check(scene, base, names, steps: int) -> list[dict]:
 
 
 def main():
-    exp = start(__file__, __doc__)
+    exp = start(__file__, __doc__, lambda p: p.add_argument(
+        "--widths", type=float, nargs=3, default=None, metavar=("A", "S", "L"),
+        help="approach and slip widths [m/s^2], loose-fill width [-] of the smooth form (default SMOOTH)"))
+    smooth = SMOOTH if exp.args.widths is None else dict(zip(SMOOTH, exp.args.widths))
     steps = 400 if exp.quick else 2000
     cases = [("mohr_coulomb", ("phi", "mu") if exp.quick else ("phi", "mu", "rpm", "fill"))]
     if not exp.quick:
@@ -91,7 +97,7 @@ def main():
     print(f"{'form':>6} {'material':>12} {'param':>5} {'out':>5} {'h':>6} {'grad':>12} {'fd(h)':>12} "
           f"{'fd(2h)':>12} {'rel(h)':>8} {'rel(2h)':>8} {'|jvp-grad|':>10}")
     table = []
-    for form, widths in (("sharp", SHARP), ("smooth", SMOOTH)):
+    for form, widths in (("sharp", SHARP), ("smooth", smooth)):
         for material, names in cases:
             scene, base = drum(material, widths)
             for r in check(scene, base, names, steps):
@@ -105,13 +111,13 @@ def main():
     if not exp.quick:
         print(f"{'form':>6} {'angle[deg]':>10} {'layer[mm]':>9} {'u_top[m/s]':>10}"
               "   (B1 probe: 15 rpm, 2 revolutions)")
-        for form, widths in (("sharp", SHARP), ("smooth", SMOOTH)):
+        for form, widths in (("sharp", SHARP), ("smooth", smooth)):
             r = probe(DX, E, 2.0, 25.0, 0.3, **widths)
             flow.append({"form": form, **widths, "angle_deg": r["angle_deg"], "layer_m": r["layer_m"],
                          "u_top_m_s": r["u_top_m_s"], "bed_rotation_ratio": r["bed_rotation_ratio"]})
             print(f"{form:>6} {r['angle_deg']:10.3f} {r['layer_m'] * 1e3:9.3f} {r['u_top_m_s']:10.5f}",
                   flush=True)
-    exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": SMOOTH,
+    exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": smooth,
                 "table": table, "flow_probe": flow})
 
 
