@@ -23,7 +23,7 @@ so M is differentiable in the positions; it approaches the hard bins as the ramp
 fitted chi is reported with the RMSE of the hard-binned M. (c) seg40: a random bidisperse
 mixture (volumes 1 : 8) on the same frozen flow, chi fixed at (b)'s value, l_seg fitted the same
 way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
-bin, cbar the mean over bins). Like with like: a random mixture of point tracers gives I = 0.40
+bin, cbar the mean over bins). Like with like: a random mixture of point tracers gives I = 0.37
 on these bins against the DEM's 0.30 (packed spheres have sub-Poisson counts per bin); sampling
 noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_r,DEM^2)) with
 I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
@@ -201,8 +201,9 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
     I_random = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
     I_random_soft = float(tm.soft_segregation_index(pts[None], small_j, vol_j, H, EDGE)[0])
     # like with like: point tracers placed at random fluctuate more per bin than packed spheres
-    # (0.40 against the DEM's 0.30 for a random mixture), and sampling noise adds in variance,
-    # so the tracers' excess of random-mixture variance over the DEM's is taken out of I^2
+    # (I = 0.37 on this flow's bed against the DEM's 0.30 for a random mixture), and sampling
+    # noise adds in variance, so the tracers' excess of random-mixture variance over the DEM's
+    # is taken out of I^2
     excess = I_random**2 - float(dem["I_5mm"][0]) ** 2
     excess_soft = I_random_soft**2 - float(dem["I_5mm"][0]) ** 2
 

@@ -100,3 +100,29 @@ def test_jvp_equals_grad_through_the_smooth_flow():
     _, t = jax.jit(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)))(x0)
     assert g != 0.0 and abs(float(t) - g) <= 1e-10 * abs(g)
 
+
+@pytest.mark.heavy
+def test_grad_of_the_angle_matches_central_differences_through_2000_steps_with_the_smooth_law():
+    """Issue 16's check where the smooth law meets it (docs/theory.md, experiments/g1): the final
+    surface angle of the drum after 2000 flow steps from rest, d/d(phi, mu, fill) by jax.grad
+    within 1e-3 of central differences (h = 0.05 deg, 1e-3, 2.5e-4); rpm (1.7e-3) and the
+    mixing index are not there yet."""
+    base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
+    smooth = dataclasses.replace(scene.motion, approach_width=20.0, slip_width=20.0, loose_width=0.02)
+    scene = dataclasses.replace(scene, motion=smooth)
+    solid = scene.motion.solid(scene.grid)
+    t_end = 2000 * scene.dt
+    names, h = ("phi", "mu", "fill"), jnp.asarray([0.05, 1e-3, 2.5e-4])
+
+    def f(x):
+        traj = jg.simulate_pure(scene, base.replace(**dict(zip(names, x))), t_end, t_end)
+        return bed.repose_angle(traj.evf[-1], scene.grid, X_RANGE, solid)
+
+    x0 = jnp.asarray([25.0, 0.3, 0.4])
+    grad = np.asarray(jax.jit(jax.grad(f))(x0))
+    steps = jnp.eye(3) * h
+    y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
+    fd = (y[:3] - y[3:]) / (2 * np.asarray(h))
+    np.testing.assert_allclose(grad, fd, rtol=1e-3)
+
