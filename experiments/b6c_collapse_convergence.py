@@ -15,7 +15,8 @@ height at the wall H_f / W. Lube et al. (2005, quasi-2D channel): (L_f - W) / W 
 a < 1.8 and 1.9 a^(2/3) for a > 2.8; H_f / W = a for a < 1.15 and a^(2/5) above. Target: the two
 finest meshes within 10 % of each other.
 
-Run:  python experiments/b6c_collapse_convergence.py [--quick] [--out DIR]
+Run:  python experiments/b6c_collapse_convergence.py [--quick] [--out DIR] [--aspect A ...] [--cells N ...]
+(--cells: meshes dx = W / N, e.g. ``--aspect 0.5 1 --cells 16 20`` for the short columns' finer pair)
 --quick: a = 1 and 2 at 4 and 2.5 mm (~2 min); full ~20 min. Writes DIR/b6c/result.json and
 runout.png; prints a table and, last, one JSON line.
 """
@@ -90,9 +91,15 @@ def figure(exp, rows, aspect):
 
 
 def main():
-    exp = start(__file__, __doc__)
-    aspect = (1.0, 2.0) if exp.quick else (0.5, 1.0, 2.0, 4.0)
-    dxs = (W / 5, W / 8) if exp.quick else (W / 8, W / 12.5, W / 16)
+    def extra(p):
+        p.add_argument("--aspect", type=float, nargs="+", default=None, help="aspect ratios a = H / W")
+        p.add_argument("--cells", type=float, nargs="+", default=None,
+                       help="meshes as cells per column width, dx = W / N (default 8 12.5 16)")
+
+    exp = start(__file__, __doc__, extra)
+    aspect = tuple(exp.args.aspect or ((1.0, 2.0) if exp.quick else (0.5, 1.0, 2.0, 4.0)))
+    cells = exp.args.cells or ((5, 8) if exp.quick else (8, 12.5, 16))
+    dxs = tuple(W / n for n in sorted(cells))
     rows = [collapse(exp, a, dx) for a in aspect for dx in dxs]
     print(f"{'a':>4} {'dx[mm]':>6} {'runout':>7} {'Lube':>5} {'height':>6} {'Lube':>5} {'v_end/v_peak':>12}")
     for r in rows:

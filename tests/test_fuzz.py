@@ -78,6 +78,15 @@ PLAUSIBLE = {  # arguments near the working range (some still out of it); any va
         "split": st.sampled_from(SPLITS + ("diagonal",)),
         "length": st.one_of(st.none(), st.floats(1e-3, 0.05)),
     },
+    "shear_cell": {
+        "height": st.floats(1e-3, 0.1),
+        "length": st.floats(1e-3, 0.1),
+        "dx": st.floats(1e-4, 0.01),
+        "wall_speed": st.floats(-3.0, 3.0),
+        "pressure": st.floats(-10.0, 1e4),
+        "effects": st.lists(st.sampled_from(EFFECTS + ("teleport",)), max_size=4),
+        "material": st.sampled_from(("mohr_coulomb", "mu_i", "elastic", "sand")),
+    },
 }
 
 

@@ -78,6 +78,8 @@ class GranularMechanics(Motion):
         safety: the flow step must satisfy ``dt <= safety dx / c_p`` (elastic wave speed).
         geostatic: start from the at-rest stress of the bed (vertical stress ``-rho g depth``,
             horizontal ``K0`` times it with Jaky's ``K0 = 1 - sin(phi)``) instead of zero.
+        confining_pressure: an isotropic compression [Pa] added to the initial stress of every
+            filled cell (a layer between rigid walls that hold it, e.g. a shear cell's plates).
         field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
             velocity (default: the scheme's, which remaps the material fraction).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
@@ -132,6 +134,7 @@ class GranularMechanics(Motion):
     damping: float = 0.0
     safety: float = 0.5
     geostatic: bool = True
+    confining_pressure: float = 0.0
     field_limiter: str | None = None
     bulk_viscosity: float = 0.06
     loose_fill: float = 0.5
@@ -165,6 +168,8 @@ class GranularMechanics(Motion):
                 self.bulk_viscosity, "bulk_viscosity >= 0 [-]")
         require(is_number(self.loose_fill) and 0 <= self.loose_fill <= 1, "loose_fill", self.loose_fill,
                 "0 <= loose_fill <= 1 [-]")
+        require(is_number(self.confining_pressure) and self.confining_pressure >= 0, "confining_pressure",
+                self.confining_pressure, "confining_pressure >= 0 [Pa]")
         require(self.conc_transport in CONC_TRANSPORTS, "conc_transport", self.conc_transport,
                 f"one of {CONC_TRANSPORTS}")
         require(is_number(self.conc_courant) and 0 < self.conc_courant <= 0.5, "conc_courant",
@@ -242,6 +247,9 @@ class GranularMechanics(Motion):
             normal[up] = sv
             shear = [jnp.zeros_like(sv)] * (1 if grid.dim == 2 else 3)
             stress = jnp.stack(normal + shear, axis=-1).astype(evf.dtype)
+        if self.confining_pressure > 0:
+            iso = jnp.asarray([1.0, 1.0, 1.0] + [0.0] * (stress.shape[-1] - 3), evf.dtype)
+            stress = stress - self.confining_pressure * (evf > 0)[..., None] * iso
         n = len(self.bodies)
         return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
                                    torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf),

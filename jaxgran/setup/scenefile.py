@@ -120,6 +120,16 @@ FACTORY_KEYS = {
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
     },
+    "shear_cell": {
+        "height": Key("float", "m", "layer height between the plates"),
+        "length": Key("float", "m", "periodic length along the flow"),
+        "dx": Key("float", "m", "cell size (min(height, length) / dx >= 8)"),
+        "wall_speed": Key("float", "m/s", "speed of the bottom plate along +x (the top plate is fixed)"),
+        "pressure": Key("float", "Pa", "isotropic confining pressure the plates hold, >= 0"),
+        "effects": Key("strs", "-", "mechanics first, then convection and any of diffusion, percolation"),
+        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
+    },
     "silo": {
         "width": Key("float", "m", "slot width between the walls"),
         "height": Key("float", "m", "wall height"),

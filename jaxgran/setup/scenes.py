@@ -278,6 +278,37 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
                  _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
 
 
+def shear_cell(height: float = 0.02, length: float = 0.02, dx: float = 1e-3, wall_speed: float = 0.66,
+               pressure: float = 1e3, effects=("mechanics", "convection", "diffusion"),
+               dt: float | None = None, material: str = "mohr_coulomb", safety: float = 0.5, params=None,
+               scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """Planar Couette shear cell (2D, VALIDATION B5): a layer ``height`` [m] of material between a
+    rough bottom plate moving at ``wall_speed`` [m/s] along +x and a rough fixed top plate
+    (no slip on both: ``body_contact="stick"``), periodic along x over ``length`` [m], gravity
+    along -y, starting at rest with its at-rest stress plus an isotropic ``pressure`` [Pa] that
+    the rigid plates hold (the normal load of a shear cell; with gravity alone the pressure
+    is least at the top plate, where a frictional layer then shears while the rest rides on
+    the bottom plate as a plug); c = 1 in the lower half, so the mixing layer of the two
+    colours grows across mid-height where the flow shears it (D = chi gamma_dot d_p^2 with
+    ``"diffusion"``). ``params``: the Params the flow step is sized for (E, nu, rho; see
+    :func:`drum`)."""
+    _sizes(dx, 8, height=height, length=length)
+    require(is_number(wall_speed) and wall_speed != 0, "wall_speed", wall_speed, "a finite speed != 0 [m/s]")
+    require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
+    require(is_number(pressure) and pressure >= 0, "pressure", pressure, "pressure >= 0 [Pa]")
+    grid = Grid.box([0.0, -2 * dx], [length, height + 2 * dx], dx, periodic=(True, False))
+    wide = (-1.0, length + 1.0)
+    sliding = RigidMotion((0.0, 0.0), velocity=(float(wall_speed), 0.0))
+    bottom = MovingBody(Box((wide[0], -1.0), (wide[1], 0.0)), sliding, spin_with_rpm=False, moves_shape=False)
+    top = MovingBody(Box((wide[0], height), (wide[1], height + 1.0)), RigidMotion((0.0, 0.0)),
+                     spin_with_rpm=False, moves_shape=False)
+    flow = GranularMechanics(bodies=(bottom, top), gravity=(0.0, -9.81), material=material, safety=safety,
+                             body_contact="stick", confining_pressure=pressure)
+    initial = Region(Box((wide[0], 0.0), (wide[1], height)), split_axis=1, split_at=0.5 * height)
+    return Scene("shear_cell", grid, flow, initial, tuple(effects), dt or _flow_dt(dx, safety, params),
+                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
 def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx: float = 2e-3,
          dt: float | None = None, damping: float = 2e-3, material: str = "mohr_coulomb",
          safety: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
