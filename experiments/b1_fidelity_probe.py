@@ -113,7 +113,12 @@ def main(argv=None):
                     help="contact stick/slip width [m/s^2] (0: sharp; 5: the smooth option)")
     ap.add_argument("--loose-width", type=float, default=0.0,
                     help="loose-fill corner width [-] (0: sharp; 5e-3: the smooth option)")
+    for name, help_ in (("mu_s", "mu(I) static friction"), ("mu_2", "mu(I) limiting friction"),
+                        ("I_0", "mu(I) inertial-number scale")):
+        ap.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, default=None,
+                        help=f"{help_} [-] (--material mu_i; default: Params, Jop et al.)")
     a = ap.parse_args(argv)
+    material_params = {n: getattr(a, n) for n in ("mu_s", "mu_2", "I_0") if getattr(a, n) is not None}
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
     rows = []
@@ -124,7 +129,8 @@ def main(argv=None):
             r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
                       hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
                       field_limiter=a.field_limiter, dt_factor=a.dt_factor,
-                      approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width)
+                      approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width,
+                      material_params=material_params or None)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
@@ -133,7 +139,7 @@ def main(argv=None):
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,
                       "approach_width": a.approach_width, "slip_width": a.slip_width,
-                      "loose_width": a.loose_width,
+                      "loose_width": a.loose_width, "material_params": material_params,
                       "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "rows": rows}))
 
 
