@@ -59,6 +59,25 @@ def layer_stats(scene, traj, angle, period):
     return vel, evf, depth, u, bed.layer_thickness(depth, u), float(np.max(u)) if len(u) else float("nan")
 
 
+def layer_stats_weighted(scene, traj, period):
+    """The DEM README's measures with the DEM's weighting: the mass-weighted mean nodal velocity
+    of the last half revolution (``bed.mass_weighted_velocity``: the DEM averages particles),
+    sampled on the normal through the axis below the least-squares line of the mean surface
+    heights over the DEM's x range (the DEM's line of top-most particle centres), from depth 0;
+    returns (flowing-layer thickness [m], top speed [m/s]: the largest mean downslope velocity
+    on that normal)."""
+    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
+    vel = bed.mass_weighted_velocity(np.asarray(traj.mechanics.vel)[last], np.asarray(traj.mechanics.m)[last],
+                                     scene.grid)
+    h = np.asarray(bed.surface_height(jnp.asarray(np.asarray(traj.evf)[last].mean(0)), scene.grid,
+                                      scene.motion.solid(scene.grid)))
+    xs = scene.grid.axis_coords(0)
+    cols = (xs >= X_RANGE[0]) & (xs <= X_RANGE[1])
+    slope, icept = np.polyfit(xs[cols], h[cols], 1)
+    depth, u = bed.profile_below_line(vel, scene.grid, float(slope), float(icept), 0.03)
+    return bed.layer_thickness(depth, u), float(np.max(u))
+
+
 def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
     """Share of the bed's plastic shear (sum of gamma_dot m over the last half revolution) in
     the cells less than ``depth_max`` [m] below the fitted free surface, next to the share of

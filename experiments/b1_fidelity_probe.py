@@ -29,7 +29,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from b1_drum import X_RANGE, bed_rotation_ratio, bulk_rotation_ratio, dem_velocity_error, layer_stats  # noqa: E402  (x64)
+from b1_drum import (  # noqa: E402  (x64)
+    X_RANGE,
+    bed_rotation_ratio,
+    bulk_rotation_ratio,
+    dem_velocity_error,
+    layer_stats,
+    layer_stats_weighted,
+)
 
 import jaxgran as jg  # noqa: E402
 from jaxgran import bed  # noqa: E402
@@ -73,6 +80,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
     last = np.asarray(traj.t) >= (revs - 0.5) * period - 1e-9
     angle = float(ang[last].mean())
     vel, evf, _, _, layer, umax = layer_stats(scene, traj, angle, period)
+    layer_w, umax_w = layer_stats_weighted(scene, traj, period)
     ratio = bed_rotation_ratio(scene, vel, angle, rpm * math.pi / 30)
     bulk = bulk_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
     m = np.asarray(traj.mechanics.m)
@@ -82,7 +90,8 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
             "approach_width": approach_width, "slip_width": slip_width, "loose_width": loose_width,
             "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
-            "layer_m": layer, "u_top_m_s": umax, "bed_rotation_ratio": ratio, "bulk_rotation_ratio": bulk,
+            "layer_m": layer, "u_top_m_s": umax, "layer_weighted_m": layer_w, "u_top_weighted_m_s": umax_w,
+            "bed_rotation_ratio": ratio, "bulk_rotation_ratio": bulk,
             "vel_rms_m_s": err["rms_m_s"] if err else None,
             "dem_rms_speed_m_s": err["dem_rms_speed_m_s"] if err else None,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
@@ -123,7 +132,8 @@ def main(argv=None):
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
     rows = []
     print(f"{'dx[mm]':>6} {'E[Pa]':>7} {'angle':>6} {'+-':>4} {'layer[mm]':>9} {'u_top':>6} "
-          f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
+          f"{'bed_ratio':>9} {'wall[s]':>7} {'layer_w[mm]':>11} {'u_top_w':>7}   "
+          "(DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97; _w: mass-weighted, below the fitted line)")
     for dx in a.dx:
         for E in a.E:
             r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
@@ -134,7 +144,8 @@ def main(argv=None):
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
-                  f"{r['wall_s']:7.1f}", flush=True)
+                  f"{r['wall_s']:7.1f} {r['layer_weighted_m'] * 1e3:11.1f} {r['u_top_weighted_m_s']:7.3f}",
+                  flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,

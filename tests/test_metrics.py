@@ -85,3 +85,33 @@ def test_coarse_grain_bins_on_multiples_of_h():
     np.testing.assert_allclose(c_bin[0, 0], expect0)
     np.testing.assert_allclose(c_bin[0, 3], jnp.mean(c[2:, 2:]))
     assert occ.tolist() == [[1.0, 1.0, 1.0, 1.0]]
+
+
+def test_mass_weighted_velocity_ignores_the_frames_a_node_is_empty():
+    from jaxgran.analysis import bed as bedm
+
+    grid = Grid((2, 2), 1.0)
+    vel = np.zeros((2, 3, 3, 2))
+    vel[:, :, :, 0] = 0.3  # every node moves at 0.3 m/s along x whenever it holds material
+    m = np.ones((2, 2, 2))
+    m[1, 1, 1] = 0.0  # the top-right cell empties in the second frame
+    vel[1, 2, 2] = 0.0  # so its corner node, alone in it, is at rest (empty) then
+    v = bedm.mass_weighted_velocity(vel, m, grid)
+    np.testing.assert_allclose(v[..., 0], 0.3)  # the unweighted mean would give 0.15 at that node
+    assert np.asarray(vel).mean(0)[2, 2, 0] == 0.15
+
+
+def test_profile_below_a_line_is_exact_for_a_linear_field():
+    from jaxgran.analysis import bed as bedm
+
+    grid = Grid((20, 20), 1e-3, (-0.01, -0.01))
+    x, y = (np.asarray(c) for c in grid.nodes())
+    slope, icept = 0.5, 1e-3
+    beta = np.arctan(slope)
+    down = np.array([-np.cos(beta), -np.sin(beta)])
+    depth_of = (slope * x + icept - y) * np.cos(beta)  # distance below the line
+    u = 0.2 - 10.0 * depth_of  # downslope speed falling linearly with depth
+    vel = np.stack([u * down[0], u * down[1]], axis=-1)
+    depth, u_down = bedm.profile_below_line(vel, grid, slope, icept, 5e-3)
+    np.testing.assert_allclose(u_down, 0.2 - 10.0 * depth, atol=1e-12)
+    assert depth[0] == 0.0 and abs(depth[-1] - 5e-3) < 1e-12

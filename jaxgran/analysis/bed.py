@@ -92,6 +92,44 @@ def wall_rotation_ratio(vel_nodes, grid: Grid, angle_deg: float, omega: float, r
     return float(np.mean(u / (-omega * rho)))
 
 
+def mass_weighted_velocity(vel_nodes, m, grid: Grid) -> np.ndarray:
+    """Time mean of the nodal velocities ``(T, *node_shape, dim)`` [m/s] weighted by the nodal
+    mass from the cells' mass fractions ``m`` ``(T, *shape)`` (2D): the continuum's form of
+    the DEM's particle-number-weighted mean velocity. An unweighted mean counts a node at the
+    free surface as at rest whenever it is empty, which drags the surface speed down."""
+    m = np.asarray(m)
+    pad = np.pad(m, ((0, 0), (1, 1), (1, 1)))
+    nodal = 0.25 * (pad[:, :-1, :-1] + pad[:, 1:, :-1] + pad[:, :-1, 1:] + pad[:, 1:, 1:])
+    total = nodal.sum(0)
+    v = (nodal[..., None] * np.asarray(vel_nodes)).sum(0)
+    return np.where(total[..., None] > 0, v / np.where(total > 0, total, 1.0)[..., None], 0.0)
+
+
+def profile_below_line(vel_nodes, grid: Grid, slope: float, intercept: float, depth_max: float,
+                       step: float | None = None):
+    """Downslope velocity [m/s] against depth [m] below the surface line ``y = slope x +
+    intercept`` on its normal through the origin (the drum axis), as the DEM's profile is
+    taken: bilinear in the nodal velocities ``(*node_shape, 2)``, every ``step`` (default
+    dx / 2) from the line to ``depth_max``. Returns (depth, u_down)."""
+    beta = np.arctan(slope)
+    down = np.array([-np.cos(beta), -np.sin(beta)])
+    normal = np.array([-np.sin(beta), np.cos(beta)])
+    foot = np.array([-slope * intercept, intercept]) / (1.0 + slope**2)
+    step = 0.5 * grid.dx if step is None else step
+    depth = np.arange(0.0, depth_max + 1e-12, step)
+    pts = foot[None] - depth[:, None] * normal[None]
+    v = np.asarray(vel_nodes)
+    x0 = (pts - np.asarray(grid.origin)[None]) / grid.dx
+    i0 = np.clip(np.floor(x0).astype(int), 0, np.asarray(grid.shape) - 1)
+    w = x0 - i0
+    out = np.zeros_like(pts)
+    for di in (0, 1):
+        for dj in (0, 1):
+            wt = (w[:, 0] if di else 1 - w[:, 0]) * (w[:, 1] if dj else 1 - w[:, 1])
+            out += wt[:, None] * v[i0[:, 0] + di, i0[:, 1] + dj]
+    return depth, out @ down
+
+
 def layer_thickness(depth, u_down) -> float:
     """Depth [m] where the downslope velocity first changes sign below the surface (the
     flowing layer over the counter-moving bed), interpolated; NaN without a sign change."""
