@@ -7,6 +7,7 @@ import pytest
 
 import jaxgran as jg
 from jaxgran.run import driver as sim
+from jaxpr_names import name_stacks
 
 
 def _drum(effects=("percolation", "diffusion", "convection"), dx=3.5e-3):
@@ -66,20 +67,9 @@ def test_new_parameter_values_do_not_recompile():
     assert sim._chunk._cache_size() == size
 
 
-def _name_stacks(jaxpr, acc):
-    for eqn in jaxpr.eqns:
-        acc.add(str(eqn.source_info.name_stack))
-        for value in eqn.params.values():
-            for sub in value if isinstance(value, (list, tuple)) else [value]:
-                inner = getattr(sub, "jaxpr", sub)
-                if hasattr(inner, "eqns"):
-                    _name_stacks(inner, acc)
-    return acc
-
-
 def _traced_operators(scene):
     jaxpr = jax.make_jaxpr(lambda p: jg.simulate_pure(scene, p, 0.02, 0.01))(jg.Params(chi=0.1))
-    names = " ".join(_name_stacks(jaxpr.jaxpr, set()))
+    names = " ".join(name_stacks(jaxpr.jaxpr))
     return {op for op in ("convection", "diffusion", "percolation", "cahn_hilliard") if op in names}
 
 

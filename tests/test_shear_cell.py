@@ -8,19 +8,9 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
+from jaxpr_names import name_stacks
 
 PARAMS = jg.Params(E=1e5, rho=930.0, chi=0.1, d_p=2e-3, phi=25.0)
-
-
-def _name_stacks(jaxpr, acc):
-    for eqn in jaxpr.eqns:
-        acc.add(str(eqn.source_info.name_stack))
-        for value in eqn.params.values():
-            for sub in value if isinstance(value, (list, tuple)) else [value]:
-                inner = getattr(sub, "jaxpr", sub)
-                if hasattr(inner, "eqns"):
-                    _name_stacks(inner, acc)
-    return acc
 
 
 # the name each transport operator leaves in the jaxpr's name stacks (the flow's convection is
@@ -31,7 +21,7 @@ MARKERS = {"convection": "remap_step", "diffusion": "diffusion", "percolation": 
 
 def _traced(scene):
     jaxpr = jax.make_jaxpr(lambda p: jg.simulate_pure(scene, p, 2 * scene.dt, scene.dt))(PARAMS)
-    names = " ".join(_name_stacks(jaxpr.jaxpr, set()))
+    names = " ".join(name_stacks(jaxpr.jaxpr))
     return {op for op, marker in MARKERS.items() if marker in names}
 
 
