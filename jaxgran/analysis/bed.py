@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.grid import Grid
+from .tracers import nodal_velocity_at
 
 
 def surface_height(evf, grid: Grid, solid=None, up_axis: int = 1):
@@ -119,14 +120,7 @@ def profile_below_line(vel_nodes, grid: Grid, slope: float, intercept: float, de
     depth = np.arange(0.0, depth_max + 1e-12, step)
     pts = foot[None] - depth[:, None] * normal[None]
     v = np.asarray(vel_nodes)
-    x0 = (pts - np.asarray(grid.origin)[None]) / grid.dx
-    i0 = np.clip(np.floor(x0).astype(int), 0, np.asarray(grid.shape) - 1)
-    w = x0 - i0
-    out = np.zeros_like(pts)
-    for di in (0, 1):
-        for dj in (0, 1):
-            wt = (w[:, 0] if di else 1 - w[:, 0]) * (w[:, 1] if dj else 1 - w[:, 1])
-            out += wt[:, None] * v[i0[:, 0] + di, i0[:, 1] + dj]
+    out = np.asarray(nodal_velocity_at(jnp.asarray(v), grid, jnp.asarray(pts, v.dtype)))
     return depth, out @ down
 
 
