@@ -10,7 +10,8 @@ as a 10 mm slab holds grains, so 1.3 mm grains give 3.6 times more), and with th
 count for both.
 
 Expectation: D scales with d_p^2, so 1.3 mm grains diffuse about 0.42 times as fast (times the
-ratio of their shear rates); the flow itself changes little with d_p.
+ratio of their shear rates); how much the flow (hence convection) changes with d_p is what the
+two flows show.
 
 Run:  python experiments/c1e_particle_size.py [--quick] [--out DIR]
 (--quick: one revolution, on meshes 2.5 x coarser than the mesh rule's)

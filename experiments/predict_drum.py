@@ -4,9 +4,9 @@ written by a full run of ``c1d_tracer_fit.py``), unchanged: the numerical settin
 here, never tuned per case.
 
 Pipeline (the one c1d fits through): the flow solver (``jg.scenes.drum``, E = 1e5 Pa
-stiffness-scaled; the material and mesh rule of the calibration file's "numerical" entry: today
-mu(I) at dx = d_p, so a drum of smaller grains runs on a finer mesh; a file with
-"dx_per_diameter" gives dx = that x D) turns one revolution from rest to steady rolling; the flow
+stiffness-scaled; the material and mesh rule of the calibration file's "numerical" entry:
+mu(I) at dx = d_p, so a drum of smaller grains runs on a finer mesh) turns one revolution
+from rest to steady rolling; the flow
 is frozen as its mean over the next half revolution; tracers carry the colours (or the two
 sizes) with the random walk D = chi gamma_dot d_p^2 (and percolation l_seg for --seg), as many
 as a DEM slab of ``--depth`` holds grains at solid fraction 0.62, binned as the DEM's particles
@@ -45,14 +45,11 @@ TRACER_DT, PER_SAVE = 0.01, 5  # [s], steps per save
 
 def flow_scene(diameter, params, numerical):
     """The flow solver's drum of ``diameter`` [m] with the calibration file's numerical settings
-    ``numerical`` (material; dx per grain size d_p, or per drum diameter): (scene, dx [m])."""
-    if "dx_per_d_p" in numerical:
-        dx = numerical["dx_per_d_p"] * float(params.d_p)
-    else:
-        dx = diameter * numerical["dx_per_diameter"]
+    ``numerical`` (material, dx per grain size d_p): (scene, dx [m])."""
+    dx = numerical["dx_per_d_p"] * float(params.d_p)
     dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
     scene = jg.scenes.drum(diameter=diameter, dx=dx, effects=("mechanics", "convection"), dt=dt,
-                           precision=PRECISION, material=numerical.get("material", "mohr_coulomb"))
+                           precision=PRECISION, material=numerical["material"])
     return scene, dx
 
 

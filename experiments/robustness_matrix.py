@@ -64,6 +64,7 @@ TRANSPORT_DT, CH_DT = 0.01, 0.005  # [s] at 15 rpm (Cahn-Hilliard: within its su
 FLOW_EFFECTS = ("mechanics", "convection", "diffusion")
 MIX_EFFECTS = ("diffusion", "percolation", "convection")
 CH_EFFECTS = ("diffusion", "cahn_hilliard", "convection")
+CAP_SHARE = 0.8  # a transport case's step is at most this share of its sub-step cap x its limit
 SAVES = 10  # saves per run (one compiled chunk)
 FLOW_GRAD_STEPS, TRANSPORT_GRAD_STEPS = 300, 20
 
@@ -187,14 +188,13 @@ CASES = (
 )
 
 
-def step_cap(case: Case, effect: str) -> tuple[float, int]:
-    """The largest transport step [s] that ``scene_of`` lets ``case`` take for ``effect``'s
-    stability limit at t = 0 (0.8 x the scheme's sub-step cap x that limit), and the cap."""
-    params = case.base.replace(**dict(case.changes))
-    scene = scene_of(case, params)
+def step_caps(scene, params) -> dict:
+    """Per transport effect of ``scene``, the largest step [s] it allows at t = 0:
+    ``CAP_SHARE`` x the scheme's sub-step cap x its sub-step limit (the prescribed shear rate
+    is steady and c starts at 0 / 1, so the limits at t = 0 hold for the run)."""
     kin, state = setup(scene, params)
     n = scene.scheme.max_substeps
-    return 0.8 * n * float(stable_substeps(scene, state, params, kin)[effect]), n
+    return {e: CAP_SHARE * n * float(h) for e, h in stable_substeps(scene, state, params, kin).items()}
 
 
 def scene_of(case: Case, params: jg.Params):
@@ -209,11 +209,8 @@ def scene_of(case: Case, params: jg.Params):
                                                                                          1e-12))
     scene = jg.scenes.prescribed_drum(diameter=DIAMETER, dx=case.dx or TRANSPORT_DX, effects=effects, dt=dt,
                                       precision=case.precision)
-    # the step the driver would ask for: every operator within its sub-step cap (the prescribed
-    # shear rate is steady and c starts at 0 / 1, so the limits at t = 0 hold for the run)
-    kin, state = setup(scene, params)
-    h = min(float(v) for v in stable_substeps(scene, state, params, kin).values())
-    limit = 0.8 * scene.scheme.max_substeps * h
+    # the step the driver would ask for: every operator within its sub-step cap
+    limit = min(step_caps(scene, params).values())
     if dt > limit:
         scale = 10.0 ** math.floor(math.log10(limit))
         scene = dataclasses.replace(scene, dt=math.floor(limit / scale) * scale)
@@ -469,7 +466,9 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
     """docs/robustness.md: the cases, the criteria, the command, the table and the failures."""
     n_ok = sum(r.passed for r in records)
     ch_case = next(c for c in CASES if c.name == "transport/CH zeta=8")
-    ch_cap, max_sub = step_cap(ch_case, "cahn_hilliard")
+    ch_params = ch_case.base.replace(**dict(ch_case.changes))
+    ch_scene = scene_of(ch_case, ch_params)
+    ch_cap, max_sub = step_caps(ch_scene, ch_params)["cahn_hilliard"], ch_scene.scheme.max_substeps
     mode = "quick mode, a tenth of a revolution per case" if quick else "full mode, one revolution per case"
     out = [
         "# Robustness: the hard-case matrix",
@@ -497,7 +496,7 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         f"{1e3 * TRANSPORT_DX:g} mm, effects diffusion + percolation + convection, dt = "
         f"{TRANSPORT_DT:g} s at 15 rpm and 15 / rpm times that above, chi = 0.1, l_seg = 0.1 mm, "
         "float64); the CH cases use diffusion + cahn_hilliard + convection with b_seg = 0.03 and "
-        f"dt = {CH_DT:g} s (zeta = 8 allows under {ch_cap:.2g} s: 0.8 x {max_sub} sub-steps of its "
+        f"dt = {CH_DT:g} s (zeta = 8 allows under {ch_cap:.2g} s: {CAP_SHARE:g} x {max_sub} sub-steps of its "
         "limit at t = 0; a case's step is cut to that where it is larger). The coarsest dx is "
         f"D / 12, the finest {1e3 * TRANSPORT_FINE:g} mm (the finest mesh of experiment C1). The "
         "prescribed kinematics are those of the rolling regime: at Froude 3 the case checks the "
