@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jaxpr_names import name_stacks
 
 import jaxgran as jg
 from jaxgran.run import driver as sim
-from jaxpr_names import name_stacks
 
 
 def _drum(effects=("percolation", "diffusion", "convection"), dx=3.5e-3):

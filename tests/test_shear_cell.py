@@ -6,9 +6,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from jaxpr_names import name_stacks
 
 import jaxgran as jg
-from jaxpr_names import name_stacks
 
 PARAMS = jg.Params(E=1e5, rho=930.0, chi=0.1, d_p=2e-3, phi=25.0)
 

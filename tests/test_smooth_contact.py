@@ -74,29 +74,33 @@ def test_widths_refused_outside_their_range(field):
         GranularMechanics(**{field: -1.0})
 
 
-def _angle(steps, name, material="mohr_coulomb"):
+SMOOTH = {"approach_width": 5.0, "slip_width": 5.0, "loose_width": 5e-3}
+WIDE = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}
+
+
+def _angle(steps, names, widths=SMOOTH):
+    """x -> final surface angle [deg] of the 5 mm drum (30 rpm) after ``steps`` flow steps from
+    rest with ``base.names = x``, the contact widths ``widths``; with x0 and the scene."""
     base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
-    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base,
-                           material=material)
-    smooth = dataclasses.replace(scene.motion, approach_width=5.0, slip_width=5.0, loose_width=5e-3)
-    scene = dataclasses.replace(scene, motion=smooth)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
+    scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, **widths))
     solid = scene.motion.solid(scene.grid)
     t_end = steps * scene.dt
 
     def f(x):
-        traj = jg.simulate_pure(scene, base.replace(**{name: x}), t_end, t_end)
+        traj = jg.simulate_pure(scene, base.replace(**dict(zip(names, x))), t_end, t_end)
         return bed.repose_angle(traj.evf[-1], scene.grid, X_RANGE, solid)
 
-    return f, float(getattr(base, name)), scene
+    return f, jnp.asarray([float(getattr(base, n)) for n in names]), scene
 
 
 @pytest.mark.heavy
 def test_jvp_equals_grad_through_the_smooth_flow():
     """d(surface angle)/d(mu) through 200 flow steps of the drum (the smooth contact option):
     forward mode equals reverse mode to round-off."""
-    f, x0, scene = _angle(200, "mu")
+    f, x0, scene = _angle(200, ("mu",))
     assert scene.motion.slip_width > 0 and scene.motion.approach_width > 0
-    g = float(jax.jit(jax.grad(f))(x0))
+    g = float(jax.jit(jax.grad(f))(x0)[0])
     _, t = jax.jit(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)))(x0)
     assert g != 0.0 and abs(float(t) - g) <= 1e-10 * abs(g)
 
@@ -107,19 +111,8 @@ def test_grad_of_the_angle_matches_central_differences_through_2000_steps_with_t
     surface angle of the drum after 2000 flow steps from rest, d/d(phi, mu, fill) by jax.grad
     within 1e-3 of central differences (h = 0.05 deg, 1e-3, 2.5e-4); rpm (1.7e-3) and the
     mixing index are not there yet."""
-    base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
-    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
-    smooth = dataclasses.replace(scene.motion, approach_width=20.0, slip_width=20.0, loose_width=0.02)
-    scene = dataclasses.replace(scene, motion=smooth)
-    solid = scene.motion.solid(scene.grid)
-    t_end = 2000 * scene.dt
-    names, h = ("phi", "mu", "fill"), jnp.asarray([0.05, 1e-3, 2.5e-4])
-
-    def f(x):
-        traj = jg.simulate_pure(scene, base.replace(**dict(zip(names, x))), t_end, t_end)
-        return bed.repose_angle(traj.evf[-1], scene.grid, X_RANGE, solid)
-
-    x0 = jnp.asarray([25.0, 0.3, 0.4])
+    f, x0, _ = _angle(2000, ("phi", "mu", "fill"), WIDE)
+    h = jnp.asarray([0.05, 1e-3, 2.5e-4])
     grad = np.asarray(jax.jit(jax.grad(f))(x0))
     steps = jnp.eye(3) * h
     y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
