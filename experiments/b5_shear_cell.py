@@ -18,7 +18,8 @@ mid-height. The plates hold an isotropic confining pressure of 1 kPa (the scene'
 with gravity alone the pressure is least at the top plate, where a frictional layer shears
 while the rest rides on the bottom plate as a plug.
 
-Run:  python experiments/b5_shear_cell.py [--quick] [--out DIR]
+Run:  python experiments/b5_shear_cell.py [--quick] [--out DIR] [--dx DX] [--E E] [--materials ...]
+(the mesh and stiffness checks: ``--dx 2e-3 --materials mu_i``, ``--E 1e6 --materials mu_i``)
 --quick: mu(I) at 0.66 m/s only, 0.1 s (full: 1 s per run). Writes DIR/b5/result.json, profiles.png (velocity
 profiles), mixing_layer.png (w(t)) and one HDF5 file per run; prints a table and, last, JSON.
 """
@@ -47,12 +48,12 @@ def layer_width(y, c):
     return float(np.sqrt((g * (ym - centre) ** 2).sum() / g.sum()))
 
 
-def cell(exp, material: str, speed: float, t_end: float):
-    params = jg.Params(E=E, rho=930.0, mu=0.3, chi=CHI, d_p=D_P, **MATERIALS[material])
-    scene = jg.scenes.shear_cell(height=HEIGHT, length=LENGTH, dx=DX, wall_speed=speed, material=material,
+def cell(exp, material: str, speed: float, t_end: float, dx: float = DX, stiffness: float = E):
+    params = jg.Params(E=stiffness, rho=930.0, mu=0.3, chi=CHI, d_p=D_P, **MATERIALS[material])
+    scene = jg.scenes.shear_cell(height=HEIGHT, length=LENGTH, dx=dx, wall_speed=speed, material=material,
                                  params=params, precision=PRECISION)
     traj = exp.simulate(f"{material}, U = {speed:g} m/s", scene, params, t_end, t_end / 50,
-                        h5=f"{material}_{speed:g}.h5")
+                        h5=f"{material}_{speed:g}_{dx * 1e3:g}mm_{stiffness:g}Pa.h5")
     grid = scene.grid
     y_cells = np.asarray(grid.axis_coords(1, "cell"))
     y_nodes = np.asarray(grid.axis_coords(1, "node"))
@@ -75,7 +76,8 @@ def cell(exp, material: str, speed: float, t_end: float):
         n = float(np.polyfit(np.log(t[window]), np.log(grow[window]), 1)[0])
         d_eff = float(np.polyfit(t[window], widths[window] ** 2, 1)[0] / 2)
     m = np.asarray(traj.mechanics.m).sum((1, 2))
-    return {"material": material, "wall_speed": speed, "t": t.tolist(), "width_m": widths.tolist(),
+    return {"material": material, "wall_speed": speed, "dx_m": dx, "E_Pa": stiffness,
+            "t": t.tolist(), "width_m": widths.tolist(),
             "y_nodes_m": y_nodes[keep].tolist(), "u_m_s": u[keep].tolist(), "shear_rate_mid": shear_mid,
             "growth_exponent": n, "D_eff": d_eff, "D_model_mid": CHI * abs(shear_mid) * D_P**2,
             "fit_until_s": float(t[window].max()) if window.any() else 0.0,
@@ -83,10 +85,15 @@ def cell(exp, material: str, speed: float, t_end: float):
 
 
 def main():
-    exp = start(__file__, __doc__)
+    def extra(p):
+        p.add_argument("--dx", type=float, default=DX, help="cell size [m] (1e-3)")
+        p.add_argument("--E", type=float, default=E, help="Young's modulus [Pa] (1e5, stiffness-scaled)")
+        p.add_argument("--materials", nargs="+", default=list(MATERIALS), help="mohr_coulomb and / or mu_i")
+
+    exp = start(__file__, __doc__, extra)
     t_end = 0.1 if exp.quick else 1.0
-    cases = [("mu_i", 0.66)] if exp.quick else [(m, s) for m in MATERIALS for s in SPEEDS]
-    rows = [cell(exp, m, s, t_end) for m, s in cases]
+    cases = [("mu_i", 0.66)] if exp.quick else [(m, s) for m in exp.args.materials for s in SPEEDS]
+    rows = [cell(exp, m, s, t_end, exp.args.dx, exp.args.E) for m, s in cases]
     print(f"{'material':>13} {'U[m/s]':>6} {'u_mid/U':>7} {'shear_mid[1/s]':>14} {'w_end[mm]':>9} "
           f"{'n':>5} {'fit to [s]':>10} {'D_eff[m2/s]':>11} {'chi*g*d2':>9} {'mass err':>8}")
     for r in rows:
@@ -106,7 +113,8 @@ def main():
                   (np.asarray(r["t"]), np.asarray(r["width_m"]) * 1e3) for r in rows},
                  xlabel="t [s]", ylabel="mixing-layer width w [mm]",
                  title="B5: mixing-layer width (std of -dc/dy); sqrt(t) growth means w^2 linear in t")
-    exp.finish({"rows": rows, "chi": CHI, "d_p_m": D_P, "dx_m": DX, "E_Pa": E, "height_m": HEIGHT})
+    exp.finish({"rows": rows, "chi": CHI, "d_p_m": D_P, "dx_m": exp.args.dx, "E_Pa": exp.args.E,
+                "height_m": HEIGHT})
 
 
 if __name__ == "__main__":
