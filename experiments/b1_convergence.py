@@ -22,7 +22,8 @@ Full: dx 5, 3.5, 2.5, 2 mm x E 1e5, 1e6 x both materials, plus E 3e6 at 5 mm (~1
 cores); the finer rows: --dx 1.5e-3 --E 1e5 --E-coarsest --materials mu_i mohr_coulomb
 (~20 min).
 --quick: dx 5 mm, E 1e5, Mohr-Coulomb, 1 revolution (~20 s).
-Writes rows.jsonl, result.json and convergence.png; prints a table and, last, one JSON line.
+Writes rows.jsonl, fields/*.npz (each row's mean fields), result.json, convergence.png and
+profiles.png; prints a table and, last, one JSON line.
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from b1_fidelity_probe import probe  # noqa: E402  (switches on x64)
-from common import log, plain  # noqa: E402
+from b1_drum import dem_surface_reference  # noqa: E402
+from b1_fidelity_probe import print_dem_reference, run  # noqa: E402  (switches on x64)
+from common import log, plain, shared_dir  # noqa: E402
 
 DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
 PHI = 25.0
@@ -110,6 +112,38 @@ def figure(rows, path):
     plt.close(fig)
 
 
+def profile_figure(rows, path):
+    """The binned downslope profiles (bins counted by the DEM's floor) of every E = 1e5 row,
+    one panel per material, beside drum40's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from b1_drum import DEM_MIN_FILL
+
+    dem = dem_surface_reference()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5), sharey=True)
+    for ax, material in zip(axes, ("mohr_coulomb", "mu_i")):
+        sel = [r for r in rows if r["material"] == material and r["E_Pa"] == 1e5 and "profile" in r]
+        for r in sorted(sel, key=lambda r: -r["dx_m"]):
+            p = r["profile"]
+            ok = np.asarray(p["fill"]) >= DEM_MIN_FILL
+            ax.plot(np.asarray(p["u_down_m_s"], float)[ok], np.asarray(p["depth_m"])[ok] * 1e3, marker=".",
+                    label=f"dx {r['dx_m'] * 1e3:g} mm")
+        if dem is not None:
+            d = np.load(shared_dir() / "dem" / "drum40" / "drum40_flow.npz")
+            ok = d["layer_count_normal"] >= 20
+            ax.plot(d["layer_u_down_normal"][ok], d["layer_depth_normal"][ok] * 1e3, "k--",
+                    label="DEM drum40")
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set(xlabel="mean downslope velocity [m/s]", title=f"{material}, E = 1e5 Pa", ylim=(30, -4))
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("depth below the surface, on the normal through the axis [mm]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -135,7 +169,11 @@ def main(argv=None):
         if key(dx, E, material, a.revs) in done:
             continue
         log(f"[b1_convergence] {i + 1}/{len(todo)}: dx {dx * 1e3:g} mm, E {E:.0e} Pa, {material}")
-        r = probe(dx, E, a.revs, PHI, MU_WALL, material=material)
+        r, fm = run(dx, E, a.revs, PHI, MU_WALL, material=material)
+        fields = folder / "fields"
+        fields.mkdir(exist_ok=True)
+        np.savez(fields / f"{material}_dx{dx * 1e3:g}mm_E{E:.0e}_revs{a.revs:g}.npz",
+                 **{k: fm[k] for k in ("vel", "nodal_m", "evf", "angles_deg")})
         r["vel_rms_rel"] = (r["vel_rms_m_s"] / r["dem_rms_speed_m_s"]) if r.get("vel_rms_m_s") else None
         with store.open("a") as f:
             f.write(json.dumps(plain(r)) + "\n")
@@ -143,6 +181,7 @@ def main(argv=None):
         done.add(key(dx, E, material, a.revs))
     rows = [r for r in rows if r["revs"] == a.revs]  # every row stored so far (other --dx runs too)
     rows.sort(key=lambda r: (r["material"], r["E_Pa"], -r["dx_m"]))
+    print_dem_reference()
     print(f"{'material':>12} {'dx[mm]':>6} {'E[Pa]':>7} {'angle':>6} {'layer[mm]':>9} {'u_top':>6} "
           f"{'bed_ratio':>9} {'v_rms/DEM':>9} {'wall[s]':>7}   (DEM: 29.0, 9.9, 0.185, 0.97)")
     for r in rows:
@@ -155,6 +194,7 @@ def main(argv=None):
             print(f"{m:>12}  {label}: angle {d['angle_deg']:+.1f} deg, layer {100 * d['layer_rel']:+.0f} %, "
                   f"top speed {100 * d['u_top_rel']:+.0f} %")
     figure(rows, folder / "convergence.png")
+    profile_figure(rows, folder / "profiles.png")
     result = plain({"id": "b1_convergence", "quick": a.quick, "phi_deg": PHI, "mu_wall": MU_WALL,
                     "revs": a.revs, "dem": DEM, "rows": rows, "moves": summary})
     (folder / "result.json").write_text(json.dumps(result, indent=1) + "\n")

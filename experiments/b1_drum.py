@@ -44,38 +44,54 @@ def run_angle(exp, dx, rpm, phi, E, revs, label):
     scene = drum(dx, E=E)
     period = 60.0 / rpm
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=0.3, rho=930.0, fill=0.4)
-    traj = exp.simulate(label, scene, params, revs * period, period / 20, h5=f"{label}.h5")
+    traj = exp.simulate(label, scene, params, revs * period, period / 80, h5=f"{label}.h5")
     ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, scene.motion.solid(scene.grid)))
     last = np.asarray(traj.t) >= (revs - 0.5) * period
     return scene, traj, ang, float(ang[last].mean()), float(ang[last].std())
 
 
-def layer_stats(scene, traj, angle, period):
-    """Time-averaged (last half revolution) downslope profile through the axis."""
-    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
-    vel = np.asarray(traj.mechanics.vel)[last].mean(0)
-    evf = np.asarray(traj.evf)[last].mean(0)
-    depth, u = bed.downslope_profile(vel, evf, scene.grid, angle)
-    return vel, evf, depth, u, bed.layer_thickness(depth, u), float(np.max(u)) if len(u) else float("nan")
+def dem_surface_reference() -> dict | None:
+    """What the continuum measure takes from drum40's own profile (``layer_count_normal``, 1 mm
+    bins on the normal through the axis, particle samples over the 0.5 s window): the bulk
+    count of a bin (median over 2-8 mm depth), the count floor of postproc.py (20 samples) as
+    a fraction of it, and the depth [m] below the DEM's line of top-most particle centres where
+    the particle density falls to half the bulk's. None without the DEM file."""
+    path = shared_dir() / "dem" / "drum40" / "drum40_flow.npz"
+    if not path.is_file():
+        return None
+    d = np.load(path)
+    dc, c = d["layer_depth_normal"], d["layer_count_normal"].astype(float)
+    bulk = float(np.median(c[(dc > 2e-3) & (dc < 8e-3)]))
+    i = int(np.nonzero(c >= 0.5 * bulk)[0][0])
+    half = dc[i - 1] + (dc[i] - dc[i - 1]) * (0.5 * bulk - c[i - 1]) / (c[i] - c[i - 1])
+    return {"bulk_count": bulk, "min_fill": 20.0 / bulk, "half_density_depth_m": float(half)}
 
 
-def layer_stats_weighted(scene, traj, period):
-    """The DEM README's measures with the DEM's weighting: the mass-weighted mean nodal velocity
-    of the last half revolution (``bed.mass_weighted_velocity``: the DEM averages particles),
-    sampled on the normal through the axis below the least-squares line of the mean surface
-    heights over the DEM's x range (the DEM's line of top-most particle centres), from depth 0;
-    returns (flowing-layer thickness [m], top speed [m/s]: the largest mean downslope velocity
-    on that normal)."""
-    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period
-    vel = bed.mass_weighted_velocity(np.asarray(traj.mechanics.vel)[last], np.asarray(traj.mechanics.m)[last],
-                                     scene.grid)
-    h = np.asarray(bed.surface_height(jnp.asarray(np.asarray(traj.evf)[last].mean(0)), scene.grid,
-                                      scene.motion.solid(scene.grid)))
-    xs = scene.grid.axis_coords(0)
-    cols = (xs >= X_RANGE[0]) & (xs <= X_RANGE[1])
-    slope, icept = np.polyfit(xs[cols], h[cols], 1)
-    depth, u = bed.profile_below_line(vel, scene.grid, float(slope), float(icept), 0.03)
-    return bed.layer_thickness(depth, u), float(np.max(u))
+DEM_MIN_FILL = 20.0 / 357.0  # dem_surface_reference()["min_fill"] on drum40 (tests/test_metrics.py checks it)
+
+
+def flow_measures(scene, traj, period):
+    """The DEM README's flow quantities over the last half revolution of ``traj``, measured as
+    drum40's postproc.py measures particles: the angle (least-squares line through the column
+    heights over the DEM's x range, per save, mean and std); the mass-weighted mean fields
+    (``bed.time_mean_flow``); the binned downslope profile on the normal through the axis from
+    the mean evf's 1/2 level (``bed.normal_profile``), and from it the layer thickness and the
+    top speed over bins with mean evf >= DEM_MIN_FILL; the bed rotation 2-6 mm above the wall."""
+    solid = scene.motion.solid(scene.grid)
+    t = np.asarray(traj.t)
+    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, solid))
+    last = t >= t[-1] - 0.5 * period - 1e-9
+    angle = float(ang[last].mean())
+    vel, nodal_m, evf = bed.time_mean_flow(np.asarray(traj.mechanics.vel)[last],
+                                           np.asarray(traj.mechanics.m)[last], np.asarray(traj.evf)[last],
+                                           scene.grid)
+    depth, u, fill = bed.normal_profile(vel, nodal_m, evf, scene.grid, float(np.tan(np.deg2rad(angle))))
+    layer, top = bed.layer_and_top_speed(depth, u, fill, DEM_MIN_FILL)
+    return {"angle_deg": angle, "angle_std_deg": float(ang[last].std()), "angles_deg": ang,
+            "layer_m": layer, "u_top_m_s": top, "depth_m": depth, "u_down_m_s": u, "fill": fill,
+            "bed_rotation_ratio": bed.wall_rotation_ratio(vel, scene.grid, angle, 2 * np.pi / period,
+                                                          0.5 * DIAMETER),
+            "vel": vel, "nodal_m": nodal_m, "evf": evf}
 
 
 def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
@@ -99,23 +115,6 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
             "material_share_top": float(m[top].sum() / m[bedm].sum()), "depth_m": depth_max,
             "gamma_dot_mean_top": float(gd[top].mean()),
             "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
-
-
-def bed_rotation_ratio(scene, vel_nodes, angle, omega):
-    """The bed's rotation 2-6 mm above the wall over the drum's, as the DEM README defines it
-    (:func:`jaxgran.analysis.bed.wall_rotation_ratio`; the DEM's passive layer turns at 0.97)."""
-    return bed.wall_rotation_ratio(vel_nodes, scene.grid, angle, omega, 0.5 * DIAMETER)
-
-
-def bulk_rotation_ratio(scene, vel_nodes, evf, omega):
-    """Angular speed of the bed's lower part (full cells below y = -18 mm) over the drum's: a
-    coarser indicator that includes the base of the flowing layer (the earlier definition)."""
-    v = bed.cell_velocity(vel_nodes)
-    x, y = (np.asarray(c) for c in scene.grid.cell_centers())
-    r = np.hypot(x, y)
-    vt = (-y * v[..., 0] + x * v[..., 1]) / np.maximum(r, 1e-12)
-    sel = (np.asarray(evf) > 0.9) & (y < -0.018)
-    return float(np.sum(vt[sel] * r[sel]) / np.sum(r[sel] ** 2) / omega)
 
 
 def dem_velocity_error(scene, vel_nodes, evf):
@@ -165,16 +164,18 @@ def main():
         curves[rpm] = (np.asarray(traj.t) * rpm / 60.0, ang)
         result["angle"][f"{rpm:g}"] = {"mean_deg": mean, "std_deg": std}
         if rpm == 15.0:
-            vel, evf, depth, u, layer, umax = layer_stats(scene, traj, mean, 4.0)
-            cmp, fields = dem_velocity_error(scene, vel, evf)
-            result["rpm15"] = {"layer_thickness_m": layer, "u_surface_max_m_s": umax, "velocity_vs_dem": cmp,
+            fm = flow_measures(scene, traj, 4.0)
+            cmp, fields = dem_velocity_error(scene, fm["vel"], fm["evf"])
+            result["rpm15"] = {"layer_thickness_m": fm["layer_m"], "u_surface_max_m_s": fm["u_top_m_s"],
+                               "profile": {"depth_m": fm["depth_m"], "u_down_m_s": fm["u_down_m_s"],
+                                           "fill": fm["fill"]},
+                               "velocity_vs_dem": cmp,
                                "mass_error": float(abs(np.asarray(traj.mechanics.m).sum((1, 2)) /
                                                        np.asarray(traj.mechanics.m)[0].sum() - 1).max()),
                                "evf_max": float(np.asarray(traj.evf).max()),
                                "shear": shear_in_layer(scene, traj, mean, 4.0),
-                               "bed_rotation_ratio": bed_rotation_ratio(scene, vel, mean, rpm * np.pi / 30),
-                               "bulk_rotation_ratio": bulk_rotation_ratio(scene, vel, evf, rpm * np.pi / 30)}
-            keep15 = (scene, traj, depth, u, fields)
+                               "bed_rotation_ratio": fm["bed_rotation_ratio"]}
+            keep15 = (scene, traj, fm["depth_m"], fm["u_down_m_s"], fields)
     if not quick:
         result["phi_scan"] = {}
         for phi in (25.0, 30.0):

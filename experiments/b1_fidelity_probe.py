@@ -1,11 +1,15 @@
 """B1 fidelity probe: the flow solver's drum40 set-up on small grids, one row per (dx, E).
 
-Measures what issue 11 ("flow fidelity") tracks, the way experiments/b1_drum.py measures it:
-the dynamic angle of repose (least-squares surface line over the DEM's x range, mean over the
-last half revolution), the flowing-layer thickness and the top downslope speed (time-averaged
-profile along the surface normal through the axis over the last half revolution), and the bed
-rotation ratio (angular speed of the full cells below y = -18 mm over the drum's; the DEM's
-passive layer turns at 0.97). DEM drum40: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97.
+Measures what issue 11 ("flow fidelity") tracks as drum40's postproc.py measures particles
+(experiments/b1_drum.py, ``flow_measures``), over the last half revolution (a save every 1/80
+revolution): the dynamic angle of repose (least-squares line through the column heights over
+the DEM's x range, mean over the saves); the flowing-layer thickness and the top downslope
+speed from the mass-weighted mean velocity, binned in 1 mm depth bins on a 5 mm strip along the
+normal through the axis, depth 0 where the strip's mean evf falls through 1/2 (where the DEM's
+line of top-most particle centres sits in its own particle density), bins counted when their
+mean evf reaches the DEM's 20-sample floor (0.056 of a bulk bin); the bed rotation ratio 2-6
+mm above the wall; the RMS difference against the DEM's 2.5 mm velocity field.
+DEM drum40: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97.
 
 Set-up: D = 0.07 m, 15 rpm, 40 % fill, bulk density 930 kg/m^3, float64, dt = 0.9 of the
 elastic limit at the E of the row (so dt follows E, see scenes.drum).
@@ -21,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -29,17 +32,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from b1_drum import (  # noqa: E402  (x64)
-    X_RANGE,
-    bed_rotation_ratio,
-    bulk_rotation_ratio,
-    dem_velocity_error,
-    layer_stats,
-    layer_stats_weighted,
-)
+from b1_drum import dem_surface_reference, dem_velocity_error, flow_measures  # noqa: E402  (x64)
 
 import jaxgran as jg  # noqa: E402
-from jaxgran import bed  # noqa: E402
 
 
 def probe(*args, **kw) -> dict:
@@ -52,8 +47,8 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
         slip_width: float = 0.0, loose_width: float = 0.0):
-    """One drum run of ``revs`` revolutions: (row of the table, mean nodal velocity and mean
-    evf of the last half revolution). ``material_params``: Params fields of the material set
+    """One drum run of ``revs`` revolutions: (row of the table, b1_drum.flow_measures' dict with
+    the mean fields of the last half revolution). ``material_params``: Params fields of the material set
     beside phi (e.g. mu(I)'s mu_s, I_0). The numerical knobs (hourglass, bulk viscosity, field
     limiter, a step ``dt_factor`` times the default, the smoothing widths of contact [m/s^2]
     and loose fill [-]; 0: the sharp switches, the default) are there to show what each
@@ -73,30 +68,37 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         scene = dataclasses.replace(scene, motion=flow)
     period = 60.0 / rpm
     t0 = time.perf_counter()
-    traj = jg.simulate(scene, params, revs * period, period / 20, progress=False)
+    traj = jg.simulate(scene, params, revs * period, period / 80, progress=False)
     wall = time.perf_counter() - t0
-    solid = scene.motion.solid(scene.grid)
-    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, solid))
-    last = np.asarray(traj.t) >= (revs - 0.5) * period - 1e-9
-    angle = float(ang[last].mean())
-    vel, evf, _, _, layer, umax = layer_stats(scene, traj, angle, period)
-    layer_w, umax_w = layer_stats_weighted(scene, traj, period)
-    ratio = bed_rotation_ratio(scene, vel, angle, rpm * math.pi / 30)
-    bulk = bulk_rotation_ratio(scene, vel, evf, rpm * math.pi / 30)
+    fm = flow_measures(scene, traj, period)
     m = np.asarray(traj.mechanics.m)
-    err, _ = dem_velocity_error(scene, vel, evf)
+    err, _ = dem_velocity_error(scene, fm["vel"], fm["evf"])
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
             "approach_width": approach_width, "slip_width": slip_width, "loose_width": loose_width,
-            "dt_s": scene.dt, "angle_deg": angle, "angle_std_deg": float(ang[last].std()),
-            "layer_m": layer, "u_top_m_s": umax, "layer_weighted_m": layer_w, "u_top_weighted_m_s": umax_w,
-            "bed_rotation_ratio": ratio, "bulk_rotation_ratio": bulk,
+            "dt_s": scene.dt, "angle_deg": fm["angle_deg"], "angle_std_deg": fm["angle_std_deg"],
+            "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
+            "bed_rotation_ratio": fm["bed_rotation_ratio"],
             "vel_rms_m_s": err["rms_m_s"] if err else None,
             "dem_rms_speed_m_s": err["dem_rms_speed_m_s"] if err else None,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
             "evf_max": float(np.asarray(traj.evf).max()), "wall_s": round(wall, 1),
-            "material_params": material_params or {}}, vel, evf
+            "material_params": material_params or {},
+            "profile": {"depth_m": fm["depth_m"].tolist(), "u_down_m_s": fm["u_down_m_s"].tolist(),
+                        "fill": fm["fill"].tolist()}}, fm
+
+
+def print_dem_reference():
+    """One line: what the profile measure takes from drum40 (b1_drum.dem_surface_reference)."""
+    ref = dem_surface_reference()
+    if ref is None:
+        print("(no shared/dem/drum40: the DEM's count floor 20/357 is assumed)")
+        return
+    print(f"DEM drum40 profile: a bulk 1 mm bin holds {ref['bulk_count']:.0f} particle samples; bins count "
+          f"from 20 = mean evf >= {ref['min_fill']:.3f}; its particle density is half the bulk's "
+          f"{ref['half_density_depth_m'] * 1e3:.2f} mm below its line of top-most centres (our depth 0: "
+          "the mean evf's 1/2 level)")
 
 
 def main(argv=None):
@@ -131,9 +133,9 @@ def main(argv=None):
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
     rows = []
+    print_dem_reference()
     print(f"{'dx[mm]':>6} {'E[Pa]':>7} {'angle':>6} {'+-':>4} {'layer[mm]':>9} {'u_top':>6} "
-          f"{'bed_ratio':>9} {'wall[s]':>7} {'layer_w[mm]':>11} {'u_top_w':>7}   "
-          "(DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97; _w: mass-weighted, below the fitted line)")
+          f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
     for dx in a.dx:
         for E in a.E:
             r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
@@ -144,8 +146,7 @@ def main(argv=None):
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
-                  f"{r['wall_s']:7.1f} {r['layer_weighted_m'] * 1e3:11.1f} {r['u_top_weighted_m_s']:7.3f}",
-                  flush=True)
+                  f"{r['wall_s']:7.1f}", flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,

@@ -87,7 +87,7 @@ def test_coarse_grain_bins_on_multiples_of_h():
     assert occ.tolist() == [[1.0, 1.0, 1.0, 1.0]]
 
 
-def test_mass_weighted_velocity_ignores_the_frames_a_node_is_empty():
+def test_time_mean_flow_weights_velocity_by_mass():
     from jaxgran.analysis import bed as bedm
 
     grid = Grid((2, 2), 1.0)
@@ -96,22 +96,70 @@ def test_mass_weighted_velocity_ignores_the_frames_a_node_is_empty():
     m = np.ones((2, 2, 2))
     m[1, 1, 1] = 0.0  # the top-right cell empties in the second frame
     vel[1, 2, 2] = 0.0  # so its corner node, alone in it, is at rest (empty) then
-    v = bedm.mass_weighted_velocity(vel, m, grid)
+    v, nodal_m, evf = bedm.time_mean_flow(vel, m, m, grid)
     np.testing.assert_allclose(v[..., 0], 0.3)  # the unweighted mean would give 0.15 at that node
     assert np.asarray(vel).mean(0)[2, 2, 0] == 0.15
+    assert nodal_m[2, 2] == 0.125 and nodal_m[1, 1] == 0.875 and evf[1, 1] == 0.5  # (1 + 3/4) / 2
 
 
-def test_profile_below_a_line_is_exact_for_a_linear_field():
+def _ramp_bed(slope, icept, width, u_top, shear):
+    """A bed below ``y = slope x + icept`` on a 1 mm grid: evf ramps linearly through 1/2 on the
+    line over ``width`` [m]; downslope speed ``u_top - shear * depth`` everywhere."""
+    grid = Grid((40, 40), 1e-3, (-0.02, -0.02))
+    beta = np.arctan(slope)
+    down = -np.array([np.cos(beta), np.sin(beta)])
+    xc, yc = (np.asarray(c) for c in grid.cell_centers())
+    evf = np.clip(0.5 + (slope * xc + icept - yc) * np.cos(beta) / width, 0.0, 1.0)
+    x, y = (np.asarray(c) for c in grid.nodes())
+    u = u_top - shear * (slope * x + icept - y) * np.cos(beta)
+    return grid, np.stack([u * down[0], u * down[1]], -1), np.ones(x.shape), evf
+
+
+def test_normal_profile_finds_the_half_fill_surface_and_bins_a_linear_profile_exactly():
     from jaxgran.analysis import bed as bedm
 
-    grid = Grid((20, 20), 1e-3, (-0.01, -0.01))
-    x, y = (np.asarray(c) for c in grid.nodes())
     slope, icept = 0.5, 1e-3
-    beta = np.arctan(slope)
-    down = np.array([-np.cos(beta), -np.sin(beta)])
-    depth_of = (slope * x + icept - y) * np.cos(beta)  # distance below the line
-    u = 0.2 - 10.0 * depth_of  # downslope speed falling linearly with depth
-    vel = np.stack([u * down[0], u * down[1]], axis=-1)
-    depth, u_down = bedm.profile_below_line(vel, grid, slope, icept, 5e-3)
-    np.testing.assert_allclose(u_down, 0.2 - 10.0 * depth, atol=1e-12)
-    assert depth[0] == 0.0 and abs(depth[-1] - 5e-3) < 1e-12
+    grid, vel, nodal_m, evf = _ramp_bed(slope, icept, 6e-3, 0.2, 10.0)
+    depth, u, fill = bedm.normal_profile(vel, nodal_m, evf, grid, slope, above=2e-3, depth_max=8e-3)
+    np.testing.assert_allclose(depth, np.arange(-1.5e-3, 8e-3, 1e-3), atol=1e-12)
+    # bilinear interpolation of linear fields is exact; depth 0 is the evf = 1/2 line
+    np.testing.assert_allclose(u, 0.2 - 10.0 * depth, atol=1e-12)
+    ramp = np.abs(depth) <= 1.5e-3  # bins whose samples lie where the evf ramp is not clipped
+    np.testing.assert_allclose(fill[ramp], 0.5 + depth[ramp] / 6e-3, atol=1e-9)
+    # a constant shift of the evf ramp moves the origin with it, not the velocities' values
+    grid, vel, nodal_m, evf = _ramp_bed(slope, icept, 6e-3, 0.2, 10.0)
+    d2, u2, _ = bedm.normal_profile(vel, nodal_m, np.clip(evf + 0.1, 0, 1), grid, slope, above=2e-3,
+                                    depth_max=8e-3)
+    shift = 0.1 * 6e-3  # the 1/2 level moves up by 0.1 of the ramp width
+    np.testing.assert_allclose(u2, 0.2 - 10.0 * (d2 - shift), atol=1e-9)
+
+
+def test_layer_and_top_speed_skip_thin_bins_and_interpolate_the_sign_change():
+    from jaxgran.analysis import bed as bedm
+
+    depth = np.arange(-2.5, 10.0) * 1e-3
+    u = 0.1 - 0.02e3 * depth  # zero at 5 mm
+    fill = np.ones_like(depth)
+    fill[0] = 0.01  # a nearly empty bin above the surface: not counted, however fast
+    u[0] = 5.0
+    thick, top = bedm.layer_and_top_speed(depth, u, fill, min_fill=0.05)
+    assert abs(thick - 5e-3) < 1e-12
+    assert abs(top - (0.1 + 0.02e3 * 1.5e-3)) < 1e-12
+    assert np.isnan(bedm.layer_and_top_speed(depth, np.abs(u), fill, 0.05)[0])  # no sign change
+
+
+def test_the_profile_measure_takes_its_floor_and_origin_from_the_dem_profile():
+    """b1_drum.DEM_MIN_FILL is drum40's 20-sample floor over its bulk bin count, and the DEM's
+    line of top-most particle centres sits where its particle density is half the bulk's (the
+    continuum measure's depth 0 is its mean evf's 1/2 level)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from b1_drum import DEM_MIN_FILL, dem_surface_reference
+
+    ref = dem_surface_reference()
+    if ref is None:
+        pytest.skip("shared/dem/drum40 not present")
+    assert abs(ref["min_fill"] - DEM_MIN_FILL) < 1e-12
+    assert abs(ref["half_density_depth_m"]) < 0.2e-3

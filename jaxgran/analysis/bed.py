@@ -47,34 +47,6 @@ def cell_velocity(vel_nodes) -> np.ndarray:
     return 0.25 * (v[..., :-1, :-1, :] + v[..., 1:, :-1, :] + v[..., :-1, 1:, :] + v[..., 1:, 1:, :])
 
 
-def downslope_profile(vel_nodes, evf, grid: Grid, angle_deg: float, through=(0.0, 0.0),
-                      step: float | None = None):
-    """Downslope velocity [m/s] against depth below the free surface [m] along the surface
-    normal through ``through`` [m] (2D, one save): returns (depth, u_down), sampled every
-    ``step`` (default dx/2) by bilinear interpolation of the cell-centre velocity, from the
-    surface (evf = 1/2 on the line) into the bed."""
-    v = cell_velocity(vel_nodes)
-    evf = np.asarray(evf)
-    beta = np.deg2rad(angle_deg)
-    down = np.array([-np.cos(beta), -np.sin(beta)])  # downslope when the surface rises towards +x
-    normal = np.array([-np.sin(beta), np.cos(beta)])  # out of the bed
-    step = 0.5 * grid.dx if step is None else step
-    s = np.arange(-grid.lengths[0], grid.lengths[0], step)
-    pts = np.asarray(through)[None] + s[:, None] * normal[None]
-    e = _bilinear(evf, grid, pts)
-    inside = np.nonzero(e >= 0.5)[0]
-    if inside.size == 0:
-        return np.zeros(0), np.zeros(0)
-    top = inside.max()
-    if top + 1 < len(s):  # interpolate the evf = 1/2 crossing
-        s_surf = s[top] + step * (e[top] - 0.5) / max(e[top] - e[top + 1], 1e-12)
-    else:
-        s_surf = s[top]
-    keep = (s <= s_surf) & (e > 0.25)
-    u = _bilinear(v[..., 0], grid, pts) * down[0] + _bilinear(v[..., 1], grid, pts) * down[1]
-    return (s_surf - s[keep])[::-1], u[keep][::-1]
-
-
 def wall_rotation_ratio(vel_nodes, grid: Grid, angle_deg: float, omega: float, radius: float,
                         center=(0.0, 0.0), band=(2e-3, 6e-3)) -> float:
     """Bed rotation near the wall over the solid body's (a slip indicator; 1 = no slip), as
@@ -93,46 +65,84 @@ def wall_rotation_ratio(vel_nodes, grid: Grid, angle_deg: float, omega: float, r
     return float(np.mean(u / (-omega * rho)))
 
 
-def mass_weighted_velocity(vel_nodes, m, grid: Grid) -> np.ndarray:
-    """Time mean of the nodal velocities ``(T, *node_shape, dim)`` [m/s] weighted by the nodal
-    mass from the cells' mass fractions ``m`` ``(T, *shape)`` (2D): the continuum's form of
-    the DEM's particle-number-weighted mean velocity. An unweighted mean counts a node at the
-    free surface as at rest whenever it is empty, which drags the surface speed down."""
+def time_mean_flow(vel_nodes, m, evf, grid: Grid):
+    """Time means of a 2D flow series ``vel_nodes (T, *node_shape, 2)`` [m/s], ``m (T, *shape)``
+    and ``evf (T, *shape)``, as a particle average sees them: (mass-weighted nodal velocity,
+    mean nodal mass fraction (*node_shape), mean evf (*shape)). The DEM averages particles, so
+    a node counts only while it holds material; an unweighted mean would count an empty
+    surface node as at rest and drag the surface speed down."""
     m = np.asarray(m)
     pad = np.pad(m, ((0, 0), (1, 1), (1, 1)))
     nodal = 0.25 * (pad[:, :-1, :-1] + pad[:, 1:, :-1] + pad[:, :-1, 1:] + pad[:, 1:, 1:])
     total = nodal.sum(0)
     v = (nodal[..., None] * np.asarray(vel_nodes)).sum(0)
-    return np.where(total[..., None] > 0, v / np.where(total > 0, total, 1.0)[..., None], 0.0)
+    vel = np.where(total[..., None] > 0, v / np.where(total > 0, total, 1.0)[..., None], 0.0)
+    return vel, nodal.mean(0), np.asarray(evf).mean(0)
 
 
-def profile_below_line(vel_nodes, grid: Grid, slope: float, intercept: float, depth_max: float,
-                       step: float | None = None):
-    """Downslope velocity [m/s] against depth [m] below the surface line ``y = slope x +
-    intercept`` on its normal through the origin (the drum axis), as the DEM's profile is
-    taken: bilinear in the nodal velocities ``(*node_shape, 2)``, every ``step`` (default
-    dx / 2) from the line to ``depth_max``. Returns (depth, u_down)."""
+def normal_profile(vel_w, nodal_m, evf, grid: Grid, slope: float, center=(0.0, 0.0),
+                   halfwidth: float = 2.5e-3, bin_width: float = 1e-3, above: float = 4e-3,
+                   depth_max: float = 0.07):
+    """Downslope velocity against depth on the normal to a surface of ``slope`` through
+    ``center`` [m] (the drum axis), binned as ``shared/dem/README.md`` bins particles: a strip
+    of half-width ``halfwidth`` [m] along the surface, depth bins of ``bin_width`` [m] from
+    ``above`` [m] above the surface to ``depth_max`` below it. Inputs are :func:`time_mean_flow`'s.
+    The bin velocity is mass-weighted (the integral of nodal momentum over the bin's samples
+    over that of nodal mass); the depth origin is where the strip's mean evf falls through 1/2,
+    which is where the DEM's line of top-most particle centres sits in its own particle
+    density (half the bed's within 0.1 mm on drum40). Returns (bin-centre depths [m],
+    u_down [m/s], mean evf [-]); bins without material get u_down NaN."""
     beta = np.arctan(slope)
-    down = np.array([-np.cos(beta), -np.sin(beta)])
-    normal = np.array([-np.sin(beta), np.cos(beta)])
-    foot = np.array([-slope * intercept, intercept]) / (1.0 + slope**2)
-    step = 0.5 * grid.dx if step is None else step
-    depth = np.arange(0.0, depth_max + 1e-12, step)
-    pts = foot[None] - depth[:, None] * normal[None]
-    v = np.asarray(vel_nodes)
-    out = np.asarray(nodal_velocity_at(jnp.asarray(v), grid, jnp.asarray(pts, v.dtype)))
-    return depth, out @ down
+    t = np.array([np.cos(beta), np.sin(beta)])
+    n_up = np.array([-np.sin(beta), np.cos(beta)])
+    down = -t if slope > 0 else t
+    step = min(grid.dx, bin_width) / 4
+    s = np.linspace(-halfwidth, halfwidth, max(3, int(round(2 * halfwidth / step)) + 1))
+    z = np.arange(-max(grid.lengths), max(grid.lengths), step)  # height along n_up from the centre
+    pts = (np.asarray(center)[None, None] + s[None, :, None] * t + z[:, None, None] * n_up).reshape(-1, 2)
+    fill = _bilinear(evf, grid, pts).reshape(len(z), len(s)).mean(1)
+    inside = np.nonzero(fill >= 0.5)[0]
+    if inside.size == 0:
+        nan = np.full(1, np.nan)
+        return nan, nan, nan
+    k = inside.max()  # the top-most crossing, interpolated
+    z_surf = z[k] if k + 1 >= len(z) else z[k] + step * (fill[k] - 0.5) / max(fill[k] - fill[k + 1], 1e-12)
+    edges = np.arange(-above, depth_max + 0.5 * bin_width, bin_width)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    n_sub = max(2, int(np.ceil(bin_width / step)))
+    sub = ((np.arange(n_sub) + 0.5) / n_sub - 0.5) * bin_width  # symmetric in each bin
+    zb = z_surf - (centres[:, None] + sub[None])
+    pts = (np.asarray(center)[None, None, None] + s[None, None, :, None] * t
+           + zb[:, :, None, None] * n_up).reshape(-1, 2)
+    fields = np.concatenate([np.asarray(nodal_m)[..., None], np.asarray(nodal_m)[..., None] * vel_w], -1)
+    mp = np.asarray(nodal_velocity_at(jnp.asarray(fields), grid, jnp.asarray(pts, fields.dtype)))
+    mp = mp.reshape(len(centres), -1, 3).sum(1)
+    fill_b = _bilinear(evf, grid, pts).reshape(len(centres), -1).mean(1)
+    mass, mom = mp[:, 0], mp[:, 1:] @ down
+    u = np.where(mass > 0, mom / np.where(mass > 0, mass, 1.0), np.nan)
+    return centres, u, fill_b
 
 
-def layer_thickness(depth, u_down) -> float:
-    """Depth [m] where the downslope velocity first changes sign below the surface (the
-    flowing layer over the counter-moving bed), interpolated; NaN without a sign change."""
+def layer_and_top_speed(depth, u_down, fill, min_fill: float) -> tuple[float, float]:
+    """The DEM README's flowing-layer thickness [m] and top speed [m/s] from a binned profile
+    (:func:`normal_profile`), counting only bins whose mean evf reaches ``min_fill`` (the DEM
+    counts bins with >= 20 particle samples): the depth where u_down first changes sign from
+    + to - below the first downslope bin (interpolated; NaN without one) and the largest
+    u_down."""
     depth, u = np.asarray(depth), np.asarray(u_down)
-    neg = np.nonzero(u <= 0)[0]
-    if neg.size == 0 or neg[0] == 0:
-        return float("nan")
-    i = neg[0]
-    return float(depth[i - 1] + (depth[i] - depth[i - 1]) * u[i - 1] / (u[i - 1] - u[i]))
+    valid = np.nonzero((np.asarray(fill) >= min_fill) & np.isfinite(u))[0]
+    if valid.size == 0:
+        return float("nan"), float("nan")
+    top = float(np.max(u[valid]))
+    pos = valid[u[valid] > 0]
+    thick = float("nan")
+    if pos.size:
+        later = valid[valid > pos[0]]
+        for j, i in zip(np.concatenate([[pos[0]], later[:-1]]), later):
+            if u[i] <= 0 < u[j]:
+                thick = float(depth[j] + (depth[i] - depth[j]) * u[j] / (u[j] - u[i]))
+                break
+    return thick, top
 
 
 def run_out(heights, grid: Grid, threshold: float | None = None, axis: int = 0) -> float:

@@ -23,19 +23,20 @@ from jaxtyping import Array, Float
 from ..core.grid import Grid
 
 
-def nodal_velocity_at(vel_nodes: Float[Array, "nx ny 2"], grid: Grid, pts: Float[Array, "n 2"]):
-    """Bilinear interpolation of nodal velocities [m/s] at points ``pts`` [m]; points outside
-    the grid take the nearest boundary values."""
+def nodal_velocity_at(vel_nodes: Float[Array, "nx ny ..."], grid: Grid, pts: Float[Array, "n 2"]):
+    """Bilinear interpolation of a nodal field (velocities [m/s], or any trailing components)
+    at points ``pts`` [m]; points outside the grid take the nearest boundary values."""
     u = (pts - jnp.asarray(grid.origin, pts.dtype)[None]) / grid.dx
     n = jnp.asarray(grid.shape)
     u = jnp.clip(u, 0.0, n.astype(pts.dtype))
     i0 = jnp.clip(jnp.floor(u).astype(int), 0, n - 1)
     w = u - i0
-    out = jnp.zeros(pts.shape, vel_nodes.dtype)
+    tail = (1,) * (vel_nodes.ndim - 2)
+    out = jnp.zeros((pts.shape[0],) + vel_nodes.shape[2:], vel_nodes.dtype)
     for di in (0, 1):
         for dj in (0, 1):
             wt = (w[:, 0] if di else 1 - w[:, 0]) * (w[:, 1] if dj else 1 - w[:, 1])
-            out = out + wt[:, None] * vel_nodes[i0[:, 0] + di, i0[:, 1] + dj]
+            out = out + wt.reshape((-1,) + tail) * vel_nodes[i0[:, 0] + di, i0[:, 1] + dj]
     return out
 
 
