@@ -111,6 +111,22 @@ def test_moving_every_step_is_the_every_step_remap_to_first_order_in_the_courant
 
 
 @pytest.mark.heavy
+def test_grad_of_segregation_index_wrt_chi_and_l_seg_matches_central_differences():
+    """experiments/g2_transport_gradients.py (a), the calibration parameters of the Eulerian
+    transport: d(final segregation index)/d(chi) and d/d(l_seg) by jax.grad through 2000
+    sub-cycled coupled steps of a random bidisperse drum (diffusion + percolation, float64)
+    against central differences with steps h and h / 10: 1e-4 relative."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from g2_transport_gradients import subcycled_rows
+
+    for r in subcycled_rows(2000):
+        assert r["rel_h"] < 1e-4 and r["rel_h10"] < 1e-4, r
+
+
+@pytest.mark.heavy
 def test_grad_of_mixing_index_wrt_chi_and_phi_finite():
     """d(final mixing index)/d(chi) and d/d(phi) through 600 sub-cycled coupled steps: finite,
     and chi matters."""

@@ -84,24 +84,18 @@ def test_shear_rate_of_simple_shear_and_rotation():
 
 
 @pytest.mark.heavy
-def test_forward_derivative_of_soft_M_matches_central_difference():
-    """Simple shear with D = chi g d_p^2, tracers coloured x < 0, soft M on 2 mm bins after
-    40 steps: jax.jvp in chi equals the central difference with the same noise (1e-4)."""
-    xn, yn = (np.asarray(c) for c in BOX.nodes())
-    vel = jnp.asarray(np.stack([20.0 * yn, 0 * yn], -1))
-    flow = tm.FrozenFlow(vel, tm.shear_rate(vel, BOX), jnp.ones(BOX.shape), BOX)
-    pts = jnp.asarray(np.random.default_rng(4).uniform(-0.004, 0.004, (3000, 2)))
-    red = pts[:, 0] < 0
+def test_forward_derivatives_of_the_soft_indices_match_central_differences():
+    """experiments/g2_transport_gradients.py (b): simple shear with D = chi g d_p^2, soft M
+    (colours x < 0) in chi and soft I (volumes 1 : 8, percolating) in l_seg on 2 mm bins after
+    40 tracer steps: jax.jvp equals the central difference with the same noise (1e-4)."""
+    import sys
+    from pathlib import Path
 
-    def M_end(chi):
-        traj = tm.run(pts, flow, jax.random.PRNGKey(4), 2e-3, 10, 4, chi, 1e-3)
-        return tm.soft_mixing_index(traj, red, h=2e-3, edge=2e-3, n_bins=10)[-1]
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from g2_transport_gradients import tracer_rows
 
-    chi, eps = 0.3, 1e-5
-    value, tangent = jax.jvp(M_end, (chi,), (1.0,))
-    fd = (M_end(chi + eps) - M_end(chi - eps)) / (2 * eps)
-    assert float(value) > 0.05
-    assert abs(float(tangent) / float(fd) - 1) < 1e-4, (tangent, fd)
+    for r in tracer_rows():
+        assert r["rel_h"] < 1e-4 and r["rel_h10"] < 1e-4, r
 
 
 def test_percolation_has_zero_net_volume_flux():
