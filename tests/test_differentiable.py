@@ -38,6 +38,30 @@ def test_grad_of_mixing_index_matches_finite_differences():
     np.testing.assert_allclose(jvp, grad[0], rtol=1e-10)
 
 
+@pytest.mark.heavy
+def test_nested_checkpoint_changes_memory_not_results():
+    """scheme.checkpoint = "nested" (sqrt(steps) checkpointed blocks per save interval, here 50
+    steps = 7 blocks of 7 and 1 left over): the same run and the same reverse-mode gradient as
+    "save", to round-off."""
+    import dataclasses
+
+    scene = _drum(effects=("diffusion", "convection"), dx=5.8e-3)
+    nested = dataclasses.replace(scene, scheme=dataclasses.replace(scene.scheme, checkpoint="nested"))
+
+    def final_M(chi, sc):
+        return jg.metrics.mixing_index(jg.simulate_pure(sc, jg.Params(chi=chi), 1.0, 0.5))[-1]
+
+    for sc in (scene, nested):
+        assert int(jg.simulate_pure(sc, jg.Params(chi=0.2), 1.0, 0.5).final.step) == 100
+    v, g = jax.jit(jax.value_and_grad(final_M), static_argnums=1)(0.2, scene)
+    vn, gn = jax.jit(jax.value_and_grad(final_M), static_argnums=1)(0.2, nested)
+    assert float(g) != 0.0
+    np.testing.assert_allclose(vn, v, rtol=1e-13)
+    np.testing.assert_allclose(gn, g, rtol=1e-12)
+    with pytest.raises(jg.ParameterError, match="scheme.checkpoint"):
+        jg.Scheme(checkpoint="binomial")
+
+
 def test_vmap_over_chi_equals_separate_runs():
     scene = _drum(effects=("diffusion", "convection"))
     chis = jnp.linspace(0.0, 0.7, 8)

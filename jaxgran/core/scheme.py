@@ -9,6 +9,7 @@ from .errors import require
 LIMITERS = ("upwind", "minmod", "vanleer", "mc", "superbee")
 SPLITTINGS = ("lie", "strang")
 CH_MOBILITIES = ("degenerate", "constant")
+CHECKPOINTS = ("save", "nested")
 EFFECTS = ("mechanics", "convection", "diffusion", "percolation", "cahn_hilliard")
 """The operators a scene may list, in the order of splitting it chooses."""
 
@@ -29,6 +30,11 @@ class Scheme:
             (``4 c (1 - c)``, default) or ``"constant"`` (see ``jaxgran.transport.cahn_hilliard``).
         splitting: ``"lie"`` (effects in order) or ``"strang"`` (symmetric, second order).
         max_substeps: cap on the sub-steps any operator may take within one step.
+        checkpoint: what reverse mode keeps (the primal run is the same either way):
+            ``"save"`` recomputes each save interval from its start, holding one interval's
+            per-step residuals at a time (memory grows with the steps per save); ``"nested"``
+            also splits each interval into about sqrt(steps) checkpointed blocks (memory grows
+            with 2 sqrt(steps per save), for about one more forward pass of time).
     """
 
     limiter: str = "vanleer"
@@ -39,6 +45,7 @@ class Scheme:
     ch_mobility: str = "degenerate"
     splitting: str = "strang"
     max_substeps: int = 16
+    checkpoint: str = "save"
 
     def __post_init__(self):
         require(self.limiter in LIMITERS, "scheme.limiter", self.limiter, f"one of {LIMITERS}")
@@ -51,3 +58,4 @@ class Scheme:
         require(self.splitting in SPLITTINGS, "scheme.splitting", self.splitting, f"one of {SPLITTINGS}")
         require(isinstance(self.max_substeps, int) and self.max_substeps >= 1, "scheme.max_substeps",
                 self.max_substeps, "an integer >= 1")
+        require(self.checkpoint in CHECKPOINTS, "scheme.checkpoint", self.checkpoint, f"one of {CHECKPOINTS}")

@@ -36,13 +36,28 @@ def setup(scene, params):
 def _advance(scene, state, params, kin, n_saves: int, steps: int, dt: float):
     """``n_saves`` save intervals of ``steps`` steps each, each closed by the motion's
     ``complete``; the body of one interval is checkpointed, so reverse-mode memory grows with
-    saves, not steps."""
+    saves, not steps, and with ``scene.scheme.checkpoint = "nested"`` the interval is a scan
+    of about sqrt(steps) checkpointed blocks, so one interval's recomputation holds block
+    carries and one block's residuals (2 sqrt(steps) states) instead of every step's."""
     step = compose(scene)
+
+    def run(s, n: int):
+        return jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=n)[0]
+
+    per = max(1, math.isqrt(steps))
+    blocks, rest = divmod(steps, per)
+    nested = scene.scheme.checkpoint == "nested" and blocks > 1
+    block = jax.checkpoint(lambda s: run(s, per))
+
+    def steps_of_interval(s):
+        if not nested:
+            return run(s, steps)
+        s = jax.lax.scan(lambda s, _: (block(s), None), s, None, length=blocks)[0]
+        return run(s, rest) if rest else s
 
     @jax.checkpoint
     def interval(s, _):
-        s, _ = jax.lax.scan(lambda s, _: (step(s, params, kin, dt), None), s, None, length=steps)
-        s = scene.motion.complete(s, scene.grid)  # saves (and resumes) see agreeing fields
+        s = scene.motion.complete(steps_of_interval(s), scene.grid)  # saves (and resumes) see agreeing fields
         return s, (s.t, s.evf, s.conc, s.substep_ratio, s.mechanics)
 
     return jax.lax.scan(interval, state, None, length=n_saves)

@@ -191,6 +191,8 @@ SCHEME_KEYS = {
     "ch_mobility": Key("str", "-", "Cahn-Hilliard mobility factor: degenerate (4 c (1 - c)) or constant"),
     "splitting": Key("str", "-", f"operator splitting, one of {', '.join(SPLITTINGS)}"),
     "max_substeps": Key("int", "-", "cap on the sub-steps of any operator within one step"),
+    "checkpoint": Key("str", "-", "what reverse mode keeps: save (each save interval) or nested "
+                      "(also about sqrt(steps) blocks per interval: memory 2 sqrt(steps))"),
 }
 
 
