@@ -1,6 +1,6 @@
 """Cost of gradients through a run, by AD mode and checkpointing, and of vmapped sweeps.
 
-    python benchmarks/gradients.py [--quick] [--json-out FILE]
+    python benchmarks/gradients.py [--quick] [--parts prescribed flow sweep] [--json-out FILE]
 
 The run: the prescribed drum at dx = 3.5 mm (22 x 22 cells, float64), diffusion + convection
 (Strang), chi = 0.1, dt = 10 ms, 100 saves; the scalar is the sum of the mixing index over the
@@ -12,6 +12,14 @@ saves. For 1e3, 1e4 and 1e5 steps (``--quick``: 1e3, 1e4) it times
   ``jax.checkpoint``-ed (the carry of each save is kept; an interval is recomputed backwards);
 - ``grad_no_checkpoint``: reverse mode through the same scan of ``jaxgran.run.step.compose`` steps
   built here without ``jax.checkpoint`` (every step's residuals are kept).
+
+The flow part: the flow drum (dx = 5 mm, E = 1e5 Pa, 30 rpm, float64) from rest through 1e4
+flow steps in 10 saves (1e3 steps per save; ``--quick``: 2e3), the scalar its final surface
+angle, the parameter phi: the primal run, forward mode, and reverse mode with each
+``Scheme.checkpoint`` (``"save"``: one save interval's per-step residuals at a time;
+``"nested"``: about sqrt(steps) checkpointed blocks per interval), each with the memory the
+run adds to the compiled process (peak minus the resident memory after compiling: XLA's
+compilation of the reverse pass itself takes 1-2 GB here and is the same order either way).
 
 Each case runs in a fresh subprocess, so its peak resident memory (``ru_maxrss``) is its own;
 the figures are the compile time, the run time (best of up to 3 calls after compiling), the
@@ -42,6 +50,7 @@ import time
 from common import emit  # benchmarks/common.py, beside this script
 
 DX, DT, SAVES, CHI = 3.5e-3, 0.01, 100, 0.1
+FLOW_SAVES = 10  # the flow cases: 1e3 flow steps per save at 1e4 steps
 
 
 def _rss_mb() -> float:
@@ -65,6 +74,8 @@ def _case(spec: dict) -> dict:
     from jaxgran.run.driver import plan, setup
     from jaxgran.run.step import compose
 
+    if spec["kind"].startswith("flow"):
+        return _flow_case(jax, jg, spec)
     scene = jg.scenes.prescribed_drum(
         dx=DX,
         effects=("diffusion", "convection"),
@@ -105,7 +116,15 @@ def _case(spec: dict) -> dict:
         "grad": jax.grad(loss_checkpointed),
         "grad_no_checkpoint": jax.grad(loss_plain),
     }[spec["kind"]]
-    x = jnp.asarray(CHI)
+    row = _timed(jax, fn, jnp.asarray(CHI))
+    out = row.pop("out")
+    value = out[1] if isinstance(out, tuple) else out
+    row["derivative"] = float(value) if spec["kind"] != "primal" else None
+    return row
+
+
+def _timed(jax, fn, x) -> dict:
+    """Compile ``fn`` at ``x``, then time up to 3 calls; memory after compiling and at the peak."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(x).compile()
     compile_s = time.perf_counter() - t0
@@ -115,15 +134,35 @@ def _case(spec: dict) -> dict:
         t0 = time.perf_counter()
         out = jax.block_until_ready(compiled(x))
         times.append(time.perf_counter() - t0)
+    return {"compile_s": compile_s, "run_s": min(times), "calls": len(times),
+            "rss_after_compile_mb": rss_compiled, "peak_rss_mb": _peak_mb(), "out": out}
+
+
+def _flow_case(jax, jg, spec) -> dict:
+    """The flow drum (dx 5 mm, E 1e5 Pa, 30 rpm, float64) from rest through ``steps`` flow steps
+    in FLOW_SAVES saves; the scalar is the final surface angle [deg], the parameter phi."""
+    import dataclasses
+
+    from jaxgran import bed
+
+    params = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=params)
+    checkpoint = "nested" if spec["kind"] == "flow_grad_nested" else "save"
+    scene = dataclasses.replace(scene, scheme=dataclasses.replace(scene.scheme, checkpoint=checkpoint))
+    solid = scene.motion.solid(scene.grid)
+    t_end = spec["steps"] * scene.dt
+
+    def angle(phi):
+        traj = jg.simulate_pure(scene, params.replace(phi=phi), t_end, t_end / FLOW_SAVES)
+        return bed.repose_angle(traj.evf[-1], scene.grid, (-0.02125, 0.02625), solid)
+
+    fn = {"flow_primal": angle, "flow_jvp": lambda p: jax.jvp(angle, (p,), (jax.numpy.ones_like(p),)),
+          "flow_grad_save": jax.grad(angle), "flow_grad_nested": jax.grad(angle)}[spec["kind"]]
+    row = _timed(jax, fn, jax.numpy.asarray(25.0))
+    out = row.pop("out")
     value = out[1] if isinstance(out, tuple) else out
-    return {
-        "compile_s": compile_s,
-        "run_s": min(times),
-        "calls": len(times),
-        "rss_after_compile_mb": rss_compiled,
-        "peak_rss_mb": _peak_mb(),
-        "derivative": float(value) if spec["kind"] != "primal" else None,
-    }
+    row["derivative"] = None if spec["kind"] == "flow_primal" else float(value)
+    return row
 
 
 def _sweep_case(jax, jg, scene, base, spec) -> dict:
@@ -183,6 +222,8 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e3 and 1e4 steps only")
     ap.add_argument("--json-out", help="also write the JSON figures to this file")
+    ap.add_argument("--parts", nargs="+", default=["prescribed", "flow", "sweep"],
+                    choices=["prescribed", "flow", "sweep"], help="which parts to run (default: all)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.case:
@@ -200,6 +241,7 @@ def main(argv=None) -> dict:
     )
     cases = [(k, s, 2) for s in steps_list for k in ("primal", "jvp", "grad", "grad_no_checkpoint")]
     cases += [(k, 1000, 16) for k in ("primal", "jvp", "grad")]
+    cases = cases if "prescribed" in args.parts else []
     for kind, steps, cap in cases:
         spec = {"kind": kind, "steps": steps, "cap": cap}
         projected = _extrapolated_mb(results, kind, steps) if kind.startswith("grad") else None
@@ -232,8 +274,26 @@ def main(argv=None) -> dict:
         else:
             print(f"{kind:>20} {steps:>7} {cap:>4}  {row.get('skipped') or row.get('error')}", flush=True)
 
+    flow = []
+    flow_steps = 2000 if args.quick else 10000
+    flow_kinds = ("flow_primal", "flow_jvp", "flow_grad_save", "flow_grad_nested")
+    for kind in flow_kinds if "flow" in args.parts else ():
+        row = {"kind": kind, "steps": flow_steps, **_spawn({"kind": kind, "steps": flow_steps})}
+        if "run_s" in row and flow and "run_s" in flow[0]:
+            row["ratio_to_primal"] = row["run_s"] / flow[0]["run_s"]
+        if "run_s" in row:
+            row["run_mb"] = row["peak_rss_mb"] - row["rss_after_compile_mb"]  # what the run adds
+        flow.append(row)
+        if "run_s" in row:
+            print(f"{kind:>20} {flow_steps:>7} {'-':>4} {row['compile_s']:10.2f} {row['run_s']:9.3f} "
+                  f"{row.get('ratio_to_primal', 1.0):9.2f} {row['rss_after_compile_mb']:8.0f} "
+                  f"{row['peak_rss_mb']:8.0f}   run adds {row['run_mb']:.0f} MB, "
+                  f"d(angle)/d(phi) {row['derivative']}", flush=True)
+        else:
+            print(f"{kind:>20} {flow_steps:>7}  {row.get('error')}", flush=True)
+
     sweeps = []
-    for cap in (2, 16):
+    for cap in (2, 16) if "sweep" in args.parts else ():
         for runs in (16, 64):
             row = {"cap": cap, "runs": runs, **_spawn({"kind": "sweep", "cap": cap, "runs": runs})}
             sweeps.append(row)
@@ -268,6 +328,9 @@ def main(argv=None) -> dict:
             "jax": jax.__version__,
         },
         "gradients": results,
+        "flow_scene": {"name": "drum", "dx": 5e-3, "E": 1e5, "rpm": 30.0, "saves": FLOW_SAVES,
+                       "precision": "float64", "scalar": "final surface angle", "parameter": "phi"},
+        "flow": flow,
         "sweeps": sweeps,
         "wall_s": round(time.perf_counter() - started, 1),
     }
