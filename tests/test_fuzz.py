@@ -78,6 +78,8 @@ PLAUSIBLE = {  # arguments near the working range (some still out of it); any va
         "split": st.sampled_from(SPLITS + ("diagonal",)),
         "length": st.one_of(st.none(), st.floats(1e-3, 0.05)),
     },
+    "axial_drum": {"length": st.floats(1e-3, 2.0), "dx": st.floats(1e-4, 0.05),
+                   "split_at": st.floats(-1.0, 1.0)},
     "shear_cell": {
         "height": st.floats(1e-3, 0.1),
         "length": st.floats(1e-3, 0.1),

@@ -95,6 +95,19 @@ class Uniform:
         return State.create(jnp.ones(grid.shape, dtype), c)
 
 
+@dataclass(frozen=True)
+class Split:
+    """Full domain with c = 1 below ``at`` [m] along ``axis`` and 0 above (the cells a level
+    cuts take their fraction below it)."""
+
+    at: float = 0.0
+    axis: int = 0
+
+    def state(self, params, grid: Grid, kin, dtype) -> State:
+        x = grid.cell_centers(dtype)[self.axis]
+        return State.create(jnp.ones(grid.shape, dtype), ramp(x - self.at, grid.dx).astype(dtype))
+
+
 SPLITS = ("left_right", "top_bottom", "mixed", "random", "layered")
 RANDOM_NOISE = 0.05  # half-width [-] of the seeded noise of the "random" colouring
 

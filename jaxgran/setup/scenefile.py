@@ -130,6 +130,11 @@ FACTORY_KEYS = {
         "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
     },
+    "axial_drum": {
+        "length": Key("float", "m", "drum length along its axis (zero-flux end walls)"),
+        "dx": Key("float", "m", "cell size along the axis (length / dx >= 8)"),
+        "split_at": Key("float", "m", "axial position of the initial colour step (c = 1 below it)"),
+    },
     "silo": {
         "width": Key("float", "m", "slot width between the walls"),
         "height": Key("float", "m", "wall height"),

@@ -20,7 +20,7 @@ from ..geometry.rigid import MovingBody, RigidMotion
 from ..geometry.shapes import Box, Circle, Complement, Ellipse, Intersection, RoundedBox, Union
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
-from .initial import DrumBed, GaussianPulse, Region, ShapedBed, SlottedDisk, Uniform
+from .initial import DrumBed, GaussianPulse, Region, ShapedBed, SlottedDisk, Split, Uniform
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 
 PRECISIONS = ("float32", "float64")
@@ -307,6 +307,23 @@ def shear_cell(height: float = 0.02, length: float = 0.02, dx: float = 1e-3, wal
     initial = Region(Box((wide[0], 0.0), (wide[1], height)), split_axis=1, split_at=0.5 * height)
     return Scene("shear_cell", grid, flow, initial, tuple(effects), dt or _flow_dt(dx, safety, params),
                  _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+
+
+def axial_drum(length: float = 0.2, dx: float = 1e-3, split_at: float = 0.0, dt: float = 0.1,
+               scheme: Scheme | None = None, precision: str = "float32") -> Scene:
+    """C3, the axial problem of a long rotating drum the cheap way: the colour averaged over
+    the cross-section, c(z, t) on the axis z in [-length / 2, length / 2] [m] (1D, zero-flux
+    end walls), c = 1 for z < ``split_at`` [m] at t = 0, diffusing with D_ax = chi
+    shear_rate d_p^2. ``params.shear_rate`` [1/s] is the cross-section flow's bed-mean shear rate
+    (:func:`jaxgran.analysis.axial.axial_shear_rate`), so D_ax is the bed mean of the shear
+    diffusivity: the flowing layer's D_F times its share V_F / V of the bed (the bed below it,
+    turning as a solid, does not mix). Only diffusion is compiled."""
+    _sizes(dx, 8, length=length)
+    require(is_number(split_at) and abs(split_at) < 0.5 * length, "split_at", split_at,
+            f"|split_at| < length / 2 = {0.5 * length:g} m")
+    grid = Grid.box([-0.5 * length], [0.5 * length], dx)
+    return Scene("axial_drum", grid, Still(), Split(at=float(split_at)), ("diffusion",), dt,
+                 _scheme(scheme, max_substeps=64), up_axis=0, precision=precision)
 
 
 def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx: float = 2e-3,
