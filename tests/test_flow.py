@@ -41,24 +41,6 @@ def test_uniform_stress_gives_boundary_tractions_only():
     np.testing.assert_allclose(f[..., 1], 0.0, atol=1e-14)
 
 
-def test_bulk_viscosity_acts_in_compression_and_its_rounded_switch_stays_close():
-    """b1 rho c dx tr(D) in compression, 0 in expansion; the rounded switch (width w) is exact
-    at tr = 0, smooth, and within 0.28 w b1 rho c dx of the sharp one."""
-    rates = jnp.arange(-1000, 1001) * 0.05  # [1/s]; rates[1000] == 0 exactly
-    L = jnp.zeros((rates.size, 2, 2)).at[:, 0, 0].set(rates)  # tr(D) = rate
-    scale = 0.06 * 930.0 * 12.0 * 5e-3
-    sharp = lagrangian.bulk_viscous_stress(L, 930.0, 12.0, 5e-3, 0.06)
-    np.testing.assert_allclose(sharp[:, 0], scale * np.minimum(rates, 0.0), rtol=1e-6, atol=1e-9)
-    assert np.all(np.asarray(sharp[:, 3]) == 0.0) and np.all(sharp[:, 2] == sharp[:, 0])  # isotropic
-    for w in (0.1, 1.0, 10.0):
-        rounded = lagrangian.bulk_viscous_stress(L, 930.0, 12.0, 5e-3, 0.06, w)
-        assert float(rounded[1000, 0]) == 0.0  # rates[1000] = 0: a still cell feels nothing
-        assert float(jnp.max(jnp.abs(rounded - sharp))) <= 0.28 * w * scale * (1 + 1e-6)
-        slope = jax.vmap(jax.grad(lambda r, w=w: lagrangian.bulk_viscous_stress(
-            jnp.zeros((2, 2)).at[0, 0].set(r), 930.0, 12.0, 5e-3, 0.06, w)[0]))(rates)
-        assert np.all(np.isfinite(np.asarray(slope))) and abs(float(slope[1000]) - 0.5 * scale) < 1e-6 * scale
-
-
 def test_nodal_mass_conserves_cell_mass():
     grid = Grid((5, 4), 0.2)
     evf = jnp.linspace(0, 1, 20).reshape(5, 4)

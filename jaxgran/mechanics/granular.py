@@ -124,10 +124,6 @@ class GranularMechanics(Motion):
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
-        compression_width: volumetric strain-rate width [1/s] over which the bulk viscosity's
-            compression-only switch is rounded (0: sharp;
-            :func:`jaxgran.mechanics.lagrangian.bulk_viscous_stress`): part of the smooth set
-            for gradient work.
     """
 
     bodies: tuple = ()
@@ -150,7 +146,6 @@ class GranularMechanics(Motion):
     approach_width: float = 0.0
     slip_width: float = 0.0
     loose_width: float = 0.0
-    compression_width: float = 0.0
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -185,8 +180,6 @@ class GranularMechanics(Motion):
             require(is_number(value) and 0 <= value <= 100, name, value, f"0 <= {name} <= 100 [m/s^2]")
         require(is_number(self.loose_width) and 0 <= self.loose_width <= 0.1, "loose_width",
                 self.loose_width, "0 <= loose_width <= 0.1 [-]")
-        require(is_number(self.compression_width) and 0 <= self.compression_width <= 1e3, "compression_width",
-                self.compression_width, "0 <= compression_width <= 1e3 [1/s]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a motion that does not fit ``grid``."""
@@ -288,7 +281,7 @@ class GranularMechanics(Motion):
         new, gamma_dot = lagrangian_step(
             flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
             hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
-            bulk_viscosity=self.bulk_viscosity, compression_width=self.compression_width,
+            bulk_viscosity=self.bulk_viscosity,
         )
         mass = nodal_mass(flow.m, params.rho, grid)
         x = grid.nodes(evf.dtype)

@@ -20,7 +20,6 @@ import dataclasses
 import itertools
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -160,20 +159,16 @@ def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
     return scatter(per_corner, grid)
 
 
-def bulk_viscous_stress(L, rho, wave_speed, dx: float, coefficient: float, width: float = 0.0):
+def bulk_viscous_stress(L, rho, wave_speed, dx: float, coefficient: float):
     """Linear bulk viscosity, the explicit-dynamics damping of volumetric ringing: an isotropic
     stress ``b1 rho c dx tr(D)`` [Pa] in stored form while the cell is compressed
     (``tr(D) < 0``), zero in expansion (the standard form, e.g. LS-DYNA / Wilkins: a viscous
     pressure in expansion would pull a dilating surface layer back together and hold a
     separating grain layer to the bed); added to the internal force only, never to the
-    material's stress; zero for ``b1 = 0``. With ``width`` > 0 [1/s] the compression switch
-    ``min(tr, 0)`` is rounded to ``tr sigmoid(-tr / width)``: smooth, exact at ``tr = 0`` (a
-    still bed feels nothing), within ``0.28 width`` of the sharp form everywhere (so at most a
-    viscous tension of ``0.28 b1 rho c dx width`` in expansion)."""
+    material's stress; zero for ``b1 = 0``."""
     d = L.shape[-1]
     tr = jnp.trace(L, axis1=-2, axis2=-1)
-    compressed = jnp.minimum(tr, 0.0) if width == 0 else tr * jax.nn.sigmoid(-tr / width)
-    p = coefficient * rho * wave_speed * dx * compressed
+    p = coefficient * rho * wave_speed * dx * jnp.minimum(tr, 0.0)
     n = 4 if d == 2 else 6
     iso = jnp.asarray([1.0, 1.0, 1.0] + [0.0] * (n - 3), L.dtype)
     return p[..., None] * iso
@@ -264,7 +259,6 @@ def lagrangian_step(
     damping: float = 0.0,
     mass_fraction=None,
     bulk_viscosity: float = 0.0,
-    compression_width: float = 0.0,
 ):
     """One explicit Lagrangian step on the fixed grid.
 
@@ -278,8 +272,7 @@ def lagrangian_step(
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
         mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
-        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (see :func:`bulk_viscous_stress`);
-            compression_width: the width [1/s] of its compression switch (0: sharp).
+        bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (see :func:`bulk_viscous_stress`).
     Returns (MechanicsState, plastic shear rate per cell [1/s]); the stress is updated from the
     velocities at the start of the step (leapfrog).
     """
@@ -288,8 +281,7 @@ def lagrangian_step(
     rho = params.rho
     mass = nodal_mass(evf if mass_fraction is None else mass_fraction, rho, grid)
     c = elastic_wave_speed(params.E, params.nu, rho)
-    viscous = bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity, compression_width)
-    force = internal_force(stress + viscous, evf, grid)
+    force = internal_force(stress + bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity), evf, grid)
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
     force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
     tiny = jnp.finfo(mass.dtype).tiny
