@@ -13,6 +13,7 @@ B1's flow probe (15 rpm, 2 revolutions) with each set of widths: what the smooth
 the angle, the flowing-layer thickness and the top downslope speed.
 
 Run:  python experiments/g1_gradient_check.py [--quick] [--out DIR] [--widths A S L]
+          [--forms sharp smooth] [--names phi rpm] [--motion bulk_viscosity=0 hourglass=0]
 (--quick: 400 flow steps, phi and mu only, no flow probe). Writes DIR/g1/result.json; prints
 one table row per (form, material, parameter, output) and, last, one JSON line.
 """
@@ -39,12 +40,14 @@ SMOOTH = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}  # [m
 STEP = {"phi": 0.05, "mu": 1e-3, "rpm": 0.05, "fill": 2.5e-4, "mu_s": 1e-3, "mu_2": 1e-3, "I_0": 1e-3}
 
 
-def drum(material: str, widths: dict):
-    """The flow drum of this check, with the contact / loose-fill widths ``widths``."""
+def drum(material: str, widths: dict, motion: dict | None = None):
+    """The flow drum of this check, with the contact / loose-fill widths ``widths`` and other
+    GranularMechanics fields ``motion`` (e.g. bulk_viscosity, to see which part biases AD)."""
     params = jg.Params(phi=25.0, rpm=RPM, E=E, mu=0.3, rho=930.0, fill=0.4)
     scene = jg.scenes.drum(dx=DX, effects=("mechanics", "convection"), precision=PRECISION,
                            params=params, material=material)
-    return dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, **widths)), params
+    flow = dataclasses.replace(scene.motion, **widths, **(motion or {}))
+    return dataclasses.replace(scene, motion=flow), params
 
 
 def outputs(scene, base, names, steps: int):
@@ -86,20 +89,32 @@ def check(scene, base, names, steps: int) -> list[dict]:
 
 
 def main():
-    exp = start(__file__, __doc__, lambda p: p.add_argument(
-        "--widths", type=float, nargs=3, default=None, metavar=("A", "S", "L"),
-        help="approach and slip widths [m/s^2], loose-fill width [-] of the smooth form (default SMOOTH)"))
+    def flags(p):
+        p.add_argument("--widths", type=float, nargs=3, default=None, metavar=("A", "S", "L"),
+                       help="approach and slip widths [m/s^2], loose-fill width [-] of the smooth form "
+                       "(default SMOOTH)")
+        p.add_argument("--forms", nargs="+", default=["sharp", "smooth"], choices=["sharp", "smooth"])
+        p.add_argument("--names", nargs="+", default=None,
+                       help="Mohr-Coulomb parameters to check only (e.g. phi rpm; no mu(I) case, no probe)")
+        p.add_argument("--motion", nargs="+", default=[], metavar="FIELD=VALUE",
+                       help="GranularMechanics fields to change (e.g. bulk_viscosity=0 hourglass=0)")
+
+    exp = start(__file__, __doc__, flags)
     smooth = SMOOTH if exp.args.widths is None else dict(zip(SMOOTH, exp.args.widths))
+    motion = {k: float(v) for k, v in (kv.split("=", 1) for kv in exp.args.motion)}
     steps = 400 if exp.quick else 2000
     cases = [("mohr_coulomb", ("phi", "mu") if exp.quick else ("phi", "mu", "rpm", "fill"))]
-    if not exp.quick:
+    if exp.args.names:
+        cases = [("mohr_coulomb", tuple(exp.args.names))]
+    elif not exp.quick:
         cases.append(("mu_i", ("mu_s", "mu_2", "I_0", "mu")))
+    forms = [(f, SHARP if f == "sharp" else smooth) for f in exp.args.forms]
     print(f"{'form':>6} {'material':>12} {'param':>5} {'out':>5} {'h':>6} {'grad':>12} {'fd(h)':>12} "
           f"{'fd(2h)':>12} {'rel(h)':>8} {'rel(2h)':>8} {'|jvp-grad|':>10}")
     table = []
-    for form, widths in (("sharp", SHARP), ("smooth", smooth)):
+    for form, widths in forms:
         for material, names in cases:
-            scene, base = drum(material, widths)
+            scene, base = drum(material, widths, motion)
             for r in check(scene, base, names, steps):
                 r.update(form=form, material=material)
                 table.append(r)
@@ -108,16 +123,16 @@ def main():
                       f"{r['rel_2h']:8.1e} {r['jvp_vs_grad']:10.1e}", flush=True)
             log(f"[g1] {form} {material}: {r['wall_s']} s")
     flow = []
-    if not exp.quick:
+    if not exp.quick and not exp.args.names:
         print(f"{'form':>6} {'angle[deg]':>10} {'layer[mm]':>9} {'u_top[m/s]':>10}"
               "   (B1 probe: 15 rpm, 2 revolutions)")
-        for form, widths in (("sharp", SHARP), ("smooth", smooth)):
+        for form, widths in forms:
             r = probe(DX, E, 2.0, 25.0, 0.3, **widths)
             flow.append({"form": form, **widths, "angle_deg": r["angle_deg"], "layer_m": r["layer_m"],
                          "u_top_m_s": r["u_top_m_s"], "bed_rotation_ratio": r["bed_rotation_ratio"]})
             print(f"{form:>6} {r['angle_deg']:10.3f} {r['layer_m'] * 1e3:9.3f} {r['u_top_m_s']:10.5f}",
                   flush=True)
-    exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": smooth,
+    exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": smooth, "motion": motion,
                 "table": table, "flow_probe": flow})
 
 
