@@ -6,7 +6,7 @@ as its mean over the next half revolution (predict_drum.frozen), at 7.5, 15 and 
 0.4 and at fill 0.3 and 0.5 with 15 rpm. For each: the bed-mean shear rate of the cross-section
 (jaxgran.analysis.axial.axial_shear_rate), so D_ax = chi gamma_ax d_p^2, split into the flowing
 layer's D_F and its share V_F / V (layer_share: cells above 1/10 of the largest shear rate);
-then the 1D axial problem (jg.scenes.axial_drum, L = 0.2 m, dx = 1 mm, float64) from a colour
+then the 1D axial problem (jg.scenes.axial_drum, L = 0.4 m, dx = 1 mm, float64) from a colour
 step at the middle over 120 s, against the erfc answer (largest difference) and with D read
 back from the profile. The full 3D check on a short drum waits for the 3D drum (issue 15).
 
@@ -26,7 +26,7 @@ from predict_drum import CALIBRATION, frozen
 import jaxgran as jg
 from jaxgran.analysis import axial
 
-DIAMETER, T_AXIAL, LENGTH, DX_AXIAL = 0.07, 120.0, 0.2, 1e-3  # [m], [s], [m], [m]
+DIAMETER, T_AXIAL, LENGTH, DX_AXIAL = 0.07, 120.0, 0.4, 1e-3  # [m], [s], [m], [m]
 
 
 def axial_case(flow, params) -> dict:

@@ -1,8 +1,8 @@
-"""Robustness: the hard-case stability matrix of the drum scenes.
+"""Robustness: the hard-case stability matrix of the drum scenes and the shear cell.
 
 Shows: whether every hard case runs one revolution without NaN, with the bulk and species mass
 conserved to 1e-5, 0 <= c <= 1, evf <= 1 + 1e-6 and finite gradients, or is refused up front
-with a message naming the field and the allowed range. Two bases, one factor varied at a
+with a message naming the field and the allowed range. Three bases, one factor varied at a
 time, plus a few combinations:
 
 * flow: the flow-solver drum (``jg.scenes.drum``, D = 0.07 m, dx = 5 mm, effects flow +
@@ -21,8 +21,15 @@ time, plus a few combinations:
   float32, and Cahn-Hilliard (effects diffusion + cahn_hilliard + convection, b_seg = 0.03)
   with zeta in {0, 8}. The gradient is d(final mixing index)/d(chi, l_seg, b_seg, zeta,
   fill, rpm) over 20 steps.
-* refusal: inputs just outside the model (phi = 90 deg, fill = 100 %, dx > D / 12), which
-  must be refused with a ParameterError before anything runs.
+* shear: the planar Couette cell (``jg.scenes.shear_cell``, H = 20 mm, periodic over 20 mm,
+  dx = 2 mm, the bottom plate at 0.66 m/s, 1 kPa, flow + convection + diffusion, E = 1e5 Pa,
+  phi = 25 deg, chi = 0.1, float64), its "revolution" one pass of the plate; varied: phi in
+  {1, 89} deg, float32, a fast plate (5 m/s, 0.42 of the scaled P-wave speed), no confining
+  pressure, mu(I) (alone, in float32, with the fast plate). The gradient is d(final mixing
+  index)/d(phi, chi) over 300 flow steps (mu(I): chi, mu_s, mu_2, I_0).
+* refusal: inputs just outside the model (phi = 90 deg, fill = 100 %, dx > D / 12, a shear
+  cell of fewer than 8 cells across, a plate above half the scaled P-wave speed), which must
+  be refused with a ParameterError before anything runs.
 
 Full mode runs one revolution per case (at the case's own speed), quick mode a tenth of one.
 ``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
@@ -77,7 +84,10 @@ C_ULPS = 10  # and c may pass [0, 1] by C_ULPS eps / evf more: c = species / mat
 FLOW_BASE = jg.Params(E=E_SCALED, phi=20.0, mu=0.3, rpm=15.0, fill=0.4, chi=0.1, d_p=2e-3)
 TRANSPORT_BASE = jg.Params(chi=0.1, l_seg=1e-4, b_seg=0.03, zeta=1.0, fill=0.4, rpm=15.0, repose=29.0,
                            layer_depth=9.5e-3, d_p=2e-3)
+SHEAR_BASE = jg.Params(E=E_SCALED, rho=930.0, phi=25.0, chi=0.1, d_p=2e-3)
+SHEAR_DX, SHEAR_LENGTH, SHEAR_SPEED, SHEAR_FAST = 2e-3, 0.02, 0.66, 5.0  # [m], [m], [m/s], [m/s]
 FLOW_GRAD_FIELDS = ("phi", "mu", "fill", "rpm", "chi")
+SHEAR_GRAD_FIELDS = ("phi", "chi")
 MU_I_GRAD_FIELDS = ("mu_s", "mu_2", "I_0")  # in place of phi with material "mu_i"
 TRANSPORT_GRAD_FIELDS = ("chi", "l_seg", "b_seg", "zeta", "fill", "rpm")
 
@@ -93,9 +103,10 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "robustness.md"
 
 @dataclass(frozen=True)
 class Case:
-    """One hard case: ``kind`` "mechanics" or "transport" (its base), the Params changes from that
-    base, the mesh, the precision, the effects (None: the base's) and, for the refusal cases,
-    ``expect = "refused"``. ``default`` cases run in the default test suite."""
+    """One hard case: ``kind`` "mechanics", "transport" or "shear" (its base), the Params changes
+    from that base, the scene's own arguments ``scene_kw`` (the shear cell's wall_speed and
+    pressure), the mesh, the precision, the effects (None: the base's) and, for the refusal
+    cases, ``expect = "refused"``. ``default`` cases run in the default test suite."""
 
     name: str
     kind: str
@@ -107,14 +118,27 @@ class Case:
     default: bool = False
     note: str = ""
     material: str = "mohr_coulomb"
+    scene_kw: tuple = ()
 
     @property
     def base(self) -> jg.Params:
-        return FLOW_BASE if self.kind == "mechanics" else TRANSPORT_BASE
+        return {"mechanics": FLOW_BASE, "shear": SHEAR_BASE}.get(self.kind, TRANSPORT_BASE)
+
+    @property
+    def flow(self) -> bool:
+        """Whether the case runs the flow solver (mechanics and shear cases)."""
+        return self.kind in ("mechanics", "shear")
+
+    def period(self, params: jg.Params) -> float:
+        """The case's 'revolution' [s]: one turn of the drum at its own speed; for the shear cell,
+        the time its plate takes to pass the periodic length once."""
+        if self.kind == "shear":
+            return SHEAR_LENGTH / abs(dict(self.scene_kw).get("wall_speed", SHEAR_SPEED))
+        return 60.0 / abs(float(params.rpm))
 
     @property
     def varied(self) -> str:
-        parts = [f"{k} = {v:g}" for k, v in self.changes]
+        parts = [f"{k} = {v:g}" for k, v in self.changes + self.scene_kw]
         if self.dx is not None:
             parts.append(f"dx = {1e3 * self.dx:.3g} mm")
         if self.precision != "float64":
@@ -132,6 +156,10 @@ def _flow(name, *changes, **kw):
 
 def _transport(name, *changes, **kw):
     return Case(name, "transport", tuple(changes), **kw)
+
+
+def _shear(name, *changes, **kw):
+    return Case(name, "shear", tuple(changes), **kw)
 
 
 CASES = (
@@ -182,9 +210,23 @@ CASES = (
     _transport("transport/fill=5%+dx=coarsest", ("fill", 0.05), dx=COARSEST, default=True),
     _transport("transport/chi=1+l_seg=5mm+dx=coarsest", ("chi", 1.0), ("l_seg", 5e-3), dx=COARSEST,
                default=True),
+    _shear("shear/base"),
+    _shear("shear/phi=1", ("phi", 1.0)),
+    _shear("shear/phi=89", ("phi", 89.0)),
+    _shear("shear/float32", precision="float32"),
+    _shear("shear/fast plate", scene_kw=(("wall_speed", SHEAR_FAST),),
+           note="the plate at 0.42 of the P-wave speed of the scaled stiffness"),
+    _shear("shear/pressure=0", scene_kw=(("pressure", 0.0),), note="gravity alone holds the layer"),
+    _shear("shear/phi=89+float32", ("phi", 89.0), precision="float32"),
+    _shear("shear/mu_i", material="mu_i"),
+    _shear("shear/mu_i+float32", material="mu_i", precision="float32"),
+    _shear("shear/mu_i+fast plate", material="mu_i", scene_kw=(("wall_speed", SHEAR_FAST),)),
     _flow("refusal/phi=90", ("phi", 90.0), expect="refused", default=True),
     _flow("refusal/fill=100%", ("fill", 1.0), expect="refused", default=True),
     _transport("refusal/dx>D/12", dx=DIAMETER / 11, expect="refused", default=True),
+    _shear("refusal/shear dx>H/8", dx=0.02 / 7, expect="refused"),
+    _shear("refusal/shear plate 10 m/s", scene_kw=(("wall_speed", 10.0),), expect="refused",
+           note="above half the P-wave speed of the scaled stiffness (6.0 m/s)"),
 )
 
 
@@ -199,6 +241,12 @@ def step_caps(scene, params) -> dict:
 
 def scene_of(case: Case, params: jg.Params):
     """The case's scene (ParameterError for a refused mesh)."""
+    if case.kind == "shear":
+        dx = case.dx or SHEAR_DX
+        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
+        return jg.scenes.shear_cell(length=SHEAR_LENGTH, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
+                                    precision=case.precision, material=case.material,
+                                    **{"wall_speed": SHEAR_SPEED, **dict(case.scene_kw)})
     if case.kind == "mechanics":
         dx = case.dx or FLOW_DX
         dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
@@ -227,7 +275,7 @@ def _flow_gradient(scene, params, t_end, save_every, names):
 
 
 @partial(jax.jit, static_argnames=("scene", "t_end", "save_every", "names"))
-def _transport_gradient(scene, params, t_end, save_every, names):
+def _mixing_gradient(scene, params, t_end, save_every, names):
     def mixing(x):
         traj = jg.simulate_pure(scene, params.replace(**x), t_end, save_every)
         return jg.metrics.mixing_index(traj)[-1]
@@ -237,10 +285,11 @@ def _transport_gradient(scene, params, t_end, save_every, names):
 
 def gradient(case: Case, scene, params) -> dict:
     """Gradients of the case's observable over a short run, field -> float."""
-    steps = FLOW_GRAD_STEPS if case.kind == "mechanics" else TRANSPORT_GRAD_STEPS
+    steps = FLOW_GRAD_STEPS if case.flow else TRANSPORT_GRAD_STEPS
     t_end = steps * scene.dt
-    fn, names = ((_flow_gradient, FLOW_GRAD_FIELDS) if case.kind == "mechanics"
-                 else (_transport_gradient, TRANSPORT_GRAD_FIELDS))
+    fn, names = {"mechanics": (_flow_gradient, FLOW_GRAD_FIELDS),
+                 "shear": (_mixing_gradient, SHEAR_GRAD_FIELDS),
+                 "transport": (_mixing_gradient, TRANSPORT_GRAD_FIELDS)}[case.kind]
     if case.material == "mu_i":
         names = tuple(n for n in names if n != "phi") + MU_I_GRAD_FIELDS
     g = fn(scene, params, t_end, t_end / 2, names)
@@ -339,8 +388,7 @@ def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True) -> R
     try:
         params = case.base.replace(**dict(case.changes))
         scene = scene_of(case, params)
-        period = 60.0 / abs(float(params.rpm))
-        rec.t_end, rec.dt = fraction * period, scene.dt
+        rec.t_end, rec.dt = fraction * case.period(params), scene.dt
         n_steps = math.ceil(rec.t_end / SAVES / scene.dt - 1e-9) * SAVES
         rec.steps = n_steps
         traj = jg.simulate(scene, params, rec.t_end, rec.t_end / SAVES, chunk_saves=SAVES, progress=False)
@@ -358,7 +406,7 @@ def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True) -> R
         rec.violations.append(traceback.format_exc(limit=3))
         rec.wall_s = time.perf_counter() - t0
         return rec
-    measure(rec, traj, case.kind == "mechanics", case.precision)
+    measure(rec, traj, case.flow, case.precision)
     rec.wall_s = time.perf_counter() - t0
     if with_gradient:
         t1 = time.perf_counter()
@@ -482,7 +530,7 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "",
         "## Cases",
         "",
-        "Two bases, one factor varied at a time, plus a few combinations:",
+        "Three bases, one factor varied at a time, plus a few combinations:",
         "",
         f"* **flow**: the flow-solver drum `jg.scenes.drum` (D = 70 mm, dx = {1e3 * FLOW_DX:g} mm, "
         "effects flow + convection + diffusion), stiffness scaling E = 1e5 Pa with dt = 0.9 of its "
@@ -501,6 +549,13 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         f"D / 12, the finest {1e3 * TRANSPORT_FINE:g} mm (the finest mesh of experiment C1). The "
         "prescribed kinematics are those of the rolling regime: at Froude 3 the case checks the "
         "numerics only (a real drum centrifuges there; `RollingDrum` does not refuse the speed).",
+        f"* **shear**: the planar Couette cell `jg.scenes.shear_cell` (H = 20 mm, periodic over "
+        f"{1e3 * SHEAR_LENGTH:g} mm, dx = {1e3 * SHEAR_DX:g} mm, rough plates, the bottom one at "
+        f"{SHEAR_SPEED:g} m/s, 1 kPa confining pressure, effects flow + convection + diffusion, "
+        "E = 1e5 Pa with dt = 0.9 of its elastic limit, phi = 25 deg, chi = 0.1, float64); its "
+        "'revolution' is one pass of the plate over the periodic length; the fast plate moves at "
+        f"{SHEAR_FAST:g} m/s, 0.42 of the scaled stiffness's P-wave speed (a plate above half of it "
+        "is refused).",
         "* **refusal**: inputs just outside what the model takes; they must be refused before "
         "anything runs.",
         "",
@@ -521,7 +576,8 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "* finite gradients (reverse mode, `jax.grad` of `simulate_pure`) over a short run: flow, "
         f"d(final surface angle)/d({', '.join(FLOW_GRAD_FIELDS)}) over {FLOW_GRAD_STEPS} steps; "
         f"transport, d(final mixing index)/d({', '.join(TRANSPORT_GRAD_FIELDS)}) over "
-        f"{TRANSPORT_GRAD_STEPS} steps.",
+        f"{TRANSPORT_GRAD_STEPS} steps; shear, d(final mixing index)/d({', '.join(SHEAR_GRAD_FIELDS)}) "
+        f"over {FLOW_GRAD_STEPS} steps (mu(I): chi, mu_s, mu_2, I_0).",
         "",
         "**refused** means a `jg.ParameterError` before the run, whose message names the field and "
         "the allowed range; **failed** means a criterion broken, an instability or any other "

@@ -34,8 +34,8 @@ def check(case: rm.Case) -> None:
     assert rec.outcome != "refused", f"{case.name} refused: {rec.message}"
     assert not rec.message.startswith("raw"), f"{case.name}: unhelpful exception {rec.message}"
     assert not rec.nan, f"{case.name}: {rec.message}"
-    period = 60.0 / abs(float(case.base.replace(**dict(case.changes)).rpm))
-    assert rec.t_end == pytest.approx(period)  # one revolution
+    period = case.period(case.base.replace(**dict(case.changes)))
+    assert rec.t_end == pytest.approx(period)  # one revolution (the shear cell: one plate pass)
     assert rec.mass_error <= rm.MASS_TOL, rec.message
     assert rec.species_error <= rm.MASS_TOL, rec.message
     tol = rm.C_TOL[case.precision]

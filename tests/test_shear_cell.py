@@ -77,3 +77,11 @@ def test_the_plates_hold_the_confining_pressure():
 def test_bad_shear_cells_are_refused(kw, field):
     with pytest.raises(jg.ParameterError, match=field):
         jg.scenes.shear_cell(**kw)
+
+
+def test_a_plate_faster_than_the_scaled_stiffness_carries_is_refused_before_running():
+    """A plate above half the P-wave speed (6.0 m/s at E = 1e5 Pa) would stop the run at its first
+    save; it is refused up front, naming the body speed and the limit."""
+    scene = jg.scenes.shear_cell(dx=2e-3, wall_speed=10.0, params=PARAMS)
+    with pytest.raises(jg.ParameterError, match=r"body speed = '10 m/s' is not allowed: need .* <= 6.0"):
+        jg.simulate(scene, PARAMS, 10 * scene.dt, 5 * scene.dt, progress=False)

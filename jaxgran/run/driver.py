@@ -106,6 +106,7 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
     for name, value in (("evf", state.evf), ("conc", state.conc)):
         if not bool(np.isfinite(np.asarray(value)).all()):
             raise InstabilityError(0, float(state.t), name, "non-finite in the initial state")
+    _check_body_speed(scene, state, params)
     cap = scene.scheme.max_substeps
     step = ("" if math.isclose(dt, scene.dt, rel_tol=1e-9)
             else f"; the step is {dt:.4g} s, dt shortened to divide save_every")
@@ -124,6 +125,26 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
             raise ParameterError(
                 "dt", scene.dt, f"dt <= {cap * h:.4g} s: {effect} needs {need:.0f} sub-steps per "
                 f"step, more than scheme.max_substeps = {cap} (lower dt or raise max_substeps{step})")
+
+
+def _check_body_speed(scene, state, params) -> None:
+    """Refuse a mechanics scene whose bodies' surfaces (nodes within a cell of them) move at
+    t = 0 faster than :func:`_speed_limit`, half the elastic wave speed: the scaled stiffness
+    cannot carry a wall that fast (the run would stop at its first save with |v| above it)."""
+    limit = _speed_limit(scene, params)
+    bodies = getattr(scene.motion, "bodies", ())
+    if not bodies or not math.isfinite(limit):
+        return
+    x = scene.grid.nodes(state.evf.dtype)
+    for body in bodies:
+        near = np.asarray(body.distance(x, state.t, params)) <= scene.grid.dx
+        speed = np.linalg.norm(np.asarray(body.velocity(x, state.t, params)), axis=-1)
+        fastest = float(speed[near].max()) if near.any() else 0.0
+        if fastest > limit:
+            E = float(np.min(params.E))
+            raise ParameterError("body speed", f"{fastest:.4g} m/s", f"a wall or blade surface speed <= "
+                                 f"{limit:.4g} m/s, half the elastic wave speed at E = {E:.3g} Pa (slow "
+                                 "the body: rpm, wall_speed; or raise E)")
 
 
 def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int | None = None,
