@@ -285,8 +285,8 @@ def test_drum_regression_band_at_5mm():
 def test_converged_drum_regression_band():
     """The converged setting (mu(I) with Jop et al.'s glass beads at dx = d_p = 2 mm, E = 1e5 Pa,
     2 revolutions from rest: the row of ``python experiments/b1_convergence.py``, 28.2 deg,
-    11.9 mm, 0.133 m/s, bed ratio 0.96, measured as the DEM README defines them; the flow the calibration pipeline fits through) stays
-    inside +-1 deg, +-15 % and +-0.05."""
+    11.9 mm, 0.133 m/s, bed ratio 0.96, measured as the DEM README defines them; the flow the
+    calibration pipeline fits through) stays inside +-1 deg, +-15 % and +-0.05."""
     import sys
     from pathlib import Path
 
