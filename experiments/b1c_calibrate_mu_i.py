@@ -106,10 +106,10 @@ def main():
     log(f"[b1c] fitted {dict((n, float(getattr(fit.params, n))) for n in FIT)} in {fit_s:.0f} s")
     rows, fields = {}, {}
     for label, p in (("start (Jop et al.)", START), ("calibrated", fit.params)):
-        r, vel, evf = run(dx, E, 2.0, START.phi, WALL_MU, material="mu_i",
-                          material_params={n: float(getattr(p, n)) for n in FIT})
+        r, fm = run(dx, E, 2.0, START.phi, WALL_MU, material="mu_i",
+                    material_params={n: float(getattr(p, n)) for n in FIT})
         rows[label] = r
-        fields[label] = dem_velocity_error(scene, vel, evf)[1]
+        fields[label] = dem_velocity_error(scene, fm["vel"], fm["evf"])[1]
     dem = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
     print(f"{'':>20} {'angle':>6} {'layer[mm]':>9} {'u_top':>6} {'bed_ratio':>9} {'v_rms/DEM':>9}")
     for label, r in rows.items():
