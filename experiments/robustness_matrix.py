@@ -614,7 +614,11 @@ def main():
     exp = start(__file__, __doc__)
     fraction = 0.1 if exp.quick else 1.0
     records = []
-    for case in CASES:
+    for i, case in enumerate(CASES):
+        if i and case.kind != CASES[i - 1].kind:
+            # one process compiles every case: drop the previous base's executables, or their
+            # memory maps run out (LLVM "Cannot allocate memory" at the 53rd case)
+            jax.clear_caches()
         rec = run_case(case, fraction)
         records.append(rec)
         log(f"[robustness] {case.name}: {rec.outcome} ({rec.wall_s:.1f} + {rec.grad_s:.1f} s) "
