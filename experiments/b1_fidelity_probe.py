@@ -17,7 +17,7 @@ elastic limit at the E of the row (so dt follows E, see scenes.drum).
 Run:  python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3] [--E 1e5 1e6]
           [--revs 2] [--phi 25] [--mu 0.3] [--stick] [--material mu_i] [--hourglass 0]
           [--bulk-viscosity 0] [--field-limiter vanleer] [--dt-factor 0.316]
-          [--approach-width 0] [--slip-width 0] [--loose-width 0]
+          [--approach-width 0] [--slip-width 0] [--loose-width 0] [--saves-per-rev 80]
 Prints a table and, last, one JSON line with every row.
 """
 
@@ -46,7 +46,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
         hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
-        slip_width: float = 0.0, loose_width: float = 0.0):
+        slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80):
     """One drum run of ``revs`` revolutions: (row of the table, b1_drum.flow_measures' dict with
     the mean fields of the last half revolution). ``material_params``: Params fields of the material set
     beside phi (e.g. mu(I)'s mu_s, I_0). The numerical knobs (hourglass, bulk viscosity, field
@@ -68,7 +68,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         scene = dataclasses.replace(scene, motion=flow)
     period = 60.0 / rpm
     t0 = time.perf_counter()
-    traj = jg.simulate(scene, params, revs * period, period / 80, progress=False)
+    traj = jg.simulate(scene, params, revs * period, period / saves_per_rev, progress=False)
     wall = time.perf_counter() - t0
     fm = flow_measures(scene, traj, period)
     m = np.asarray(traj.mechanics.m)
@@ -77,7 +77,8 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
             "approach_width": approach_width, "slip_width": slip_width, "loose_width": loose_width,
-            "dt_s": scene.dt, "angle_deg": fm["angle_deg"], "angle_std_deg": fm["angle_std_deg"],
+            "dt_s": scene.dt, "saves_per_rev": saves_per_rev,
+            "angle_deg": fm["angle_deg"], "angle_std_deg": fm["angle_std_deg"],
             "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
             "bed_rotation_ratio": fm["bed_rotation_ratio"],
             "vel_rms_m_s": err["rms_m_s"] if err else None,
@@ -118,6 +119,8 @@ def main(argv=None):
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
     ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
+    ap.add_argument("--saves-per-rev", type=int, default=80,
+                    help="saves per revolution (the samples of the means)")
     ap.add_argument("--approach-width", type=float, default=0.0,
                     help="contact approach/separation width [m/s^2] (0: sharp; 5: the smooth option)")
     ap.add_argument("--slip-width", type=float, default=0.0,
@@ -142,7 +145,7 @@ def main(argv=None):
                       hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
                       field_limiter=a.field_limiter, dt_factor=a.dt_factor,
                       approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width,
-                      material_params=material_params or None)
+                      material_params=material_params or None, saves_per_rev=a.saves_per_rev)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
