@@ -114,7 +114,7 @@ def main(argv=None):
                     help="no-slip wall (GranularMechanics.body_contact = 'stick')")
     ap.add_argument("--staircase", action="store_true",
                     help="staircase nodes in contact too (GranularMechanics.staircase_contact)")
-    ap.add_argument("--material", default="mohr_coulomb", help="mohr_coulomb, drucker_prager or mu_i")
+    ap.add_argument("--material", default="mohr_coulomb", help="mohr_coulomb, drucker_prager, mu_i or nonlocal")
     ap.add_argument("--hourglass", type=float, default=0.05, help="viscous hourglass coefficient [-]")
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
@@ -128,11 +128,11 @@ def main(argv=None):
     ap.add_argument("--loose-width", type=float, default=0.0,
                     help="loose-fill corner width [-] (0: sharp; 5e-3: the smooth option)")
     for name, help_ in (("mu_s", "mu(I) static friction"), ("mu_2", "mu(I) limiting friction"),
-                        ("I_0", "mu(I) inertial-number scale")):
+                        ("I_0", "mu(I) inertial-number scale"), ("A_nl", "nonlocal amplitude")):
         ap.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, default=None,
-                        help=f"{help_} [-] (--material mu_i; default: Params, Jop et al.)")
+                        help=f"{help_} [-] (--material mu_i / nonlocal; default: Params)")
     a = ap.parse_args(argv)
-    material_params = {n: getattr(a, n) for n in ("mu_s", "mu_2", "I_0") if getattr(a, n) is not None}
+    material_params = {n: getattr(a, n) for n in ("mu_s", "mu_2", "I_0", "A_nl") if getattr(a, n) is not None}
     if a.quick:
         a.dx, a.E, a.revs = [5e-3], [1e5], 1.5
     rows = []

@@ -48,6 +48,10 @@ class Params(eqx.Module):
             (solid fraction times rho_s) that the flow's mass uses. Default 1500 = the DEM
             reference grains (shared/dem/drum40), so rho / rho_s = 0.62 (glass: about 2500).
         d_p (above) is the grain diameter in I too.
+    Nonlocal granular fluidity, material ``"nonlocal"`` (mu(I) above plus; Henann & Kamrin 2013):
+        A_nl: nonlocal amplitude A [-] >= 0 of the cooperativity length xi = A d_p /
+            sqrt(|mu - mu_s|); 0 gives the local mu(I). Default 0.48: Henann & Kamrin's glass
+            beads (with the mu(I) defaults above).
     """
 
     chi: float = 0.0
@@ -74,6 +78,7 @@ class Params(eqx.Module):
     mu_2: float = 0.643
     I_0: float = 0.279
     rho_s: float = 1500.0
+    A_nl: float = 0.48
 
     def __check_init__(self):
         checks = {
@@ -100,6 +105,7 @@ class Params(eqx.Module):
             "mu_2": (lambda v: v >= 0, "0 <= mu_s <= mu_2 [-]"),
             "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
             "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
+            "A_nl": (lambda v: v >= 0, "A_nl >= 0 [-]"),
         }
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)

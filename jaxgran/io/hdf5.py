@@ -11,8 +11,9 @@ prescribed flow, ``velocity (dim, *grid)`` [m/s] at cell centres and ``gamma_dot
 files of format ``jaxgran-run-1``, which :func:`load` still reads) with the series of
 :data:`MECHANICS_FIELDS`: nodal ``vel (n_saves, *nodes, dim)`` [m/s], cell ``stress (n_saves, *grid,
 4 or 6)`` [Pa], ``eps_p`` [-] and mass fraction ``m`` [-] per cell, nodal contact ``force`` on the
-bodies [N], ``torque (n_saves, n_bodies)`` [N m] (2D: per unit depth) and the plastic shear
-rate ``gamma_dot`` [1/s] per cell.
+bodies [N], ``torque (n_saves, n_bodies)`` [N m] (2D: per unit depth), the plastic shear
+rate ``gamma_dot`` [1/s] and the granular ``fluidity`` [1/s] (material ``"nonlocal"``; zero
+otherwise, and read as zero from files that predate it) per cell.
 """
 
 from __future__ import annotations
@@ -288,11 +289,16 @@ def _mechanics_group(f, group: str, path: str, grid: Grid, n: int, saves: int | 
     d = grid.dim
     nodes = grid.node_shape
     tails = {"vel": nodes + (d,), "stress": grid.shape + (4 if d == 2 else 6,), "eps_p": grid.shape,
-             "m": grid.shape, "force": nodes + (d,), "torque": None, "gamma_dot": grid.shape}
+             "m": grid.shape, "force": nodes + (d,), "torque": None, "gamma_dot": grid.shape,
+             "fluidity": grid.shape}
     out = {}
     for name, tail in tails.items():
         ndim = 2 if tail is None else 1 + len(tail)
-        data = _dataset(f, f"{group}/{name}", path, "f", ndim, tail, saves=saves)
+        # fluidity: files written before the nonlocal material have none (zero fluidity)
+        data = _dataset(f, f"{group}/{name}", path, "f", ndim, tail, saves=saves, required=name != "fluidity")
+        if data is None:
+            out[name] = np.zeros((n,) + grid.shape, out["gamma_dot"].dtype)
+            continue
         if len(data) != n:
             raise _bad(path, f"dataset '{group}/{name}' has {len(data)} saves, 't' has {n}")
         out[name] = data

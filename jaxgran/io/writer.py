@@ -225,7 +225,8 @@ class RunWriter:
     def read(self) -> dict:
         out = {"t": self.f["t"][:], "evf": self.f["fields/evf"][:], "conc": self.f["fields/conc"][:]}
         if "mechanics" in self.f:
-            out["mechanics"] = {k: self.f[f"mechanics/{k}"][:] for k in MECHANICS_FIELDS}
+            out["mechanics"] = {k: self.f[f"mechanics/{k}"][:] for k in MECHANICS_FIELDS
+                                if f"mechanics/{k}" in self.f}
         return out
 
     def state_at(self, i: int, like: State) -> State:
@@ -233,7 +234,7 @@ class RunWriter:
         mech = like.mechanics
         if mech is not None:
             saved = {k: np.asarray(self.f[f"mechanics/{k}"][i], getattr(mech, k).dtype)
-                     for k in MECHANICS_FIELDS}
+                     for k in MECHANICS_FIELDS if f"mechanics/{k}" in self.f}
             mech = dataclasses.replace(mech, **saved)
         return State(
             t=jnp.asarray(self.f["t"][i], like.t.dtype),

@@ -69,8 +69,8 @@ class GranularMechanics(Motion):
         bodies: rigid bodies (:class:`jaxgran.geometry.rigid.MovingBody`) in contact with the material
             with Coulomb friction ``Params.mu``.
         gravity: acceleration [m/s^2], one entry per grid axis.
-        material: ``"mohr_coulomb"``, ``"drucker_prager"``, ``"mu_i"`` (rate-dependent friction) or
-            ``"elastic"``.
+        material: ``"mohr_coulomb"``, ``"drucker_prager"``, ``"mu_i"`` (rate-dependent friction),
+            ``"nonlocal"`` (mu(I) with the nonlocal granular fluidity) or ``"elastic"``.
         walls: the grid's own boundary (non-periodic axes): ``"slip"`` holds the normal
             velocity at zero, ``"stick"`` every component.
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
@@ -253,6 +253,7 @@ class GranularMechanics(Motion):
         n = len(self.bodies)
         return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
                                    torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf),
+                                   fluidity=jnp.zeros_like(evf),
                                    **self.cycle_start(grid, evf.dtype))
 
     def cycle_start(self, grid: Grid, dtype) -> dict:

@@ -11,7 +11,9 @@ Eulerian remap of the fields and contact with rigid bodies come on top of this p
 Stresses are stored per cell in the component form of :mod:`jaxgran.mechanics.material` (tension
 positive, Pa): (xx, yy, zz, xy) in plane strain, where zz evolves with zero strain rate, or
 (xx, yy, zz, xy, xz, yz) in 3D. The constitutive law is a static choice: ``"elastic"``,
-``"mohr_coulomb"``, ``"drucker_prager"`` or ``"mu_i"`` (rate-dependent friction).
+``"mohr_coulomb"``, ``"drucker_prager"``, ``"mu_i"`` (rate-dependent friction) or ``"nonlocal"``
+(mu(I) with the nonlocal granular fluidity, whose field g lives in the state and couples each cell to
+its neighbours: :func:`fluidity_neighbours`).
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ..core import stencils
 from ..core.grid import Grid
 from ..core.smooth import smooth_relu
 from . import material as mat
-from .principal import to_tensor
+from .principal import to_tensor, trace
 
-MATERIALS = ("elastic",) + mat.SURFACES + (mat.MU_I,)
+MATERIALS = ("elastic",) + mat.SURFACES + (mat.MU_I, mat.NONLOCAL)
 
 
 class MechanicsState(eqx.Module):
@@ -53,6 +56,8 @@ class MechanicsState(eqx.Module):
             material amount ``m + sum_a div(conc_flux[a])`` until they move.
         conc_steps: remap steps since the concentrations last moved (int).
         conc_moves: how many times they have moved (int; its parity picks the sweep order).
+        fluidity: granular fluidity g [1/s] per cell of the ``"nonlocal"`` material, last step
+            (zero for the other materials; None in a bare :meth:`at_rest` state).
     """
 
     vel: jnp.ndarray
@@ -65,6 +70,7 @@ class MechanicsState(eqx.Module):
     conc_flux: tuple | None = None
     conc_steps: jnp.ndarray | None = None
     conc_moves: jnp.ndarray | None = None
+    fluidity: jnp.ndarray | None = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> MechanicsState:
@@ -75,7 +81,7 @@ class MechanicsState(eqx.Module):
         )
 
 
-MECHANICS_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot")
+MECHANICS_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot", "fluidity")
 """The MechanicsState fields that runs save (``Trajectory.mechanics``, HDF5 group ``mechanics``)."""
 
 
@@ -217,13 +223,32 @@ def stable_dt(E, nu, rho, dx: float, safety: float = 0.5):
     return safety * dx / elastic_wave_speed(E, nu, rho)
 
 
+def fluidity_neighbours(g, live, grid: Grid):
+    """Sum of ``g`` over each cell's face neighbours that are ``live`` (bool, cell shape), and how
+    many there are, both cell shape: the off-diagonal part of the fluidity equation's 5-point (2D) /
+    7-point (3D) Laplacian with zero flux through every face to a cell that is not live, a
+    non-periodic grid boundary included."""
+    total = jnp.zeros(grid.shape, g.dtype)
+    count = jnp.zeros(grid.shape, g.dtype)
+    gl = jnp.where(live, g, 0.0)
+    for a in range(grid.dim):
+        n = grid.shape[a]
+        g_lo, g_hi = stencils.face_neighbours(gl, grid, a)
+        l_lo, l_hi = stencils.face_neighbours(live, grid, a)
+        both = stencils.wall_mask(grid, a, g.dtype) * (l_lo & l_hi).astype(g.dtype)
+        total = total + stencils.take(both * g_lo, grid, a, 0, n) + stencils.take(both * g_hi, grid, a, 1, n)
+        count = count + stencils.take(both, grid, a, 0, n) + stencils.take(both, grid, a, 1, n)
+    return total, count
+
+
 def constitutive(stress, L, dt, params, material: str):
     """Stress update over ``dt`` [s] from the velocity gradient ``L`` with the Jaumann rate.
 
     Returns (stress [Pa], equivalent plastic strain increment [-], plastic shear rate
     gamma_dot = sqrt(2 e_p : e_p) [1/s]); the plastic parts are zero for ``"elastic"``.
     ``"mu_i"`` uses E, nu, mu_s, mu_2, I_0, d_p and rho_s (``jaxgran.material.mu_i_update``);
-    its shear rate is the one that solves the return.
+    its shear rate is the one that solves the return. (``"nonlocal"``, whose cells couple
+    through the fluidity: :func:`nonlocal_constitutive`.)
     """
     D, W = mat.rate_and_spin(L)
     if material == "elastic":
@@ -243,6 +268,20 @@ def constitutive(stress, L, dt, params, material: str):
         yield_surface=material,
     )
     return plastic.stress, plastic.deps_eq, mat.shear_rate(plastic.deps_p, dt)
+
+
+def nonlocal_constitutive(stress, L, dt, params, fluidity, live, grid: Grid):
+    """The ``"nonlocal"`` stress update (``jaxgran.material.nonlocal_update``: the mu(I) fields
+    and A_nl): as :func:`constitutive`, with the fluidity [1/s] of the step before and the cells
+    that hold material (``live``, bool) for its neighbour coupling; returns (stress, plastic
+    strain increment, plastic shear rate, new fluidity)."""
+    D, W = mat.rate_and_spin(L)
+    g_sum, n_nb = fluidity_neighbours(fluidity, live, grid)
+    res = mat.nonlocal_update(
+        stress, D, W, dt, params.E, params.nu, params.mu_s, params.mu_2, params.I_0, params.d_p,
+        params.rho_s, params.A_nl, grid.dx, g_sum, n_nb,
+    )
+    return res.stress, res.deps_eq, res.gamma_dot_p, res.fluidity
 
 
 def lagrangian_step(
@@ -268,7 +307,8 @@ def lagrangian_step(
             d_p, rho_s).
         gravity: acceleration vector [m/s^2], length dim.
         fixed: boolean ``(*node_shape, dim)``: velocity components held at zero (walls).
-        material: ``"elastic"``, ``"mohr_coulomb"``, ``"drucker_prager"`` or ``"mu_i"`` (static).
+        material: ``"elastic"``, ``"mohr_coulomb"``, ``"drucker_prager"``, ``"mu_i"`` or
+            ``"nonlocal"`` (static; ``"nonlocal"`` updates ``state.fluidity``).
         hourglass: viscous hourglass coefficient [-]; damping: fraction of the nodal velocity
             removed per step (dynamic relaxation towards equilibrium; 0 for dynamics).
         mass_fraction: the cells' mass as a volume fraction at density rho (default ``evf``).
@@ -277,7 +317,14 @@ def lagrangian_step(
     velocities at the start of the step (leapfrog).
     """
     L = velocity_gradient(state.vel, grid)
-    stress, deps_eq, gamma_dot = constitutive(state.stress, L, dt, params, material)
+    fluidity = None
+    if material == mat.NONLOCAL:
+        g_old = jnp.zeros_like(evf) if state.fluidity is None else state.fluidity
+        live = (evf > 0) & (trace(state.stress) < 0)  # cells that hold material under pressure
+        stress, deps_eq, gamma_dot, fluidity = nonlocal_constitutive(state.stress, L, dt, params, g_old,
+                                                                     live, grid)
+    else:
+        stress, deps_eq, gamma_dot = constitutive(state.stress, L, dt, params, material)
     rho = params.rho
     mass = nodal_mass(evf if mass_fraction is None else mass_fraction, rho, grid)
     c = elastic_wave_speed(params.E, params.nu, rho)
@@ -290,4 +337,6 @@ def lagrangian_step(
     vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
     eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
     stress = stress.astype(state.stress.dtype)
+    if fluidity is not None:
+        state = dataclasses.replace(state, fluidity=fluidity.astype(state.stress.dtype))
     return dataclasses.replace(state, vel=vel, stress=stress, eps_p=eps_p), gamma_dot

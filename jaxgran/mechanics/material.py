@@ -33,6 +33,23 @@ Dunatunga & Kamrin (2015, J. Fluid Mech. 779, 483, sec. 3), from the elastic tri
   2k / (b + sqrt(b^2 + 4k)) for b >= 0. It lies in [max(0, tau_tr - mu_2 p), S] / (G dt); tau is
   then evaluated as p mu(I) (no cancellation where almost all of tau_tr relaxes). mu_2 = mu_s gives
   the rate-independent cone tau = mu_s p: Drucker-Prager with psi = 0, c = 0, sin(phi) = mu_s.
+
+Nonlocal granular fluidity (``nonlocal_return``; Kamrin & Koval 2012, Phys. Rev. Lett. 108, 178301;
+Henann & Kamrin 2013, PNAS 110, 6730): the plastic shear rate is gamma_dot_p = g mu (mu = tau / p)
+with a fluidity field g [1/s] that obeys xi^2 lap(g) = g - g_loc, xi = A d / sqrt(|mu - mu_s|) (the
+cooperativity length; A [-] the nonlocal amplitude) and g_loc the local fluidity of mu(I),
+gamma_dot / mu at the mu(I) state. Flow spreads over a few grain diameters from where mu exceeds
+mu_s: creep below the flowing layer, and a finite shear rate up to the free surface where the local
+law's vanishes with sqrt(p). One step: the mu(I) return of the trial stress gives g_loc (implicit,
+so as robust as ``mu_i_return``); one Jacobi sweep of the fluidity equation on the cell grid,
+      g = (a sum_nb g_nb + w g_loc) / (a n_nb + w),  a = (A d / dx)^2,  w = |mu - mu_s|,
+over the n_nb face neighbours that hold material (what is outside is a zero-flux boundary, the
+usual free-surface and wall condition), their g from the step before (a relaxation in pseudo-time
+that the flow's many elastic steps per flow time converge; its steady state is the fluidity
+equation's); then the deviatoric stress relaxes with that g at fixed p, tau = tau_tr / (1 + G dt g
+/ p), so gamma_dot_p = g tau / p. A = 0 is the mu(I) return (to round-off: the local g gives back
+its tau exactly). Henann & Kamrin's glass beads: A = 0.48 with mu_s, b = (mu_2 - mu_s) / I_0 from
+Jop et al.'s law, the defaults here (they used its linearised form mu_s + b I for g_loc).
 """
 
 from __future__ import annotations
@@ -51,6 +68,7 @@ from .principal import trace as _trace
 
 SURFACES = ("mohr_coulomb", "drucker_prager")
 MU_I = "mu_i"  # the rate-dependent law of ``mu_i_update`` (not a yield surface of ``return_mapping``)
+NONLOCAL = "nonlocal"  # mu(I) with the nonlocal fluidity of ``nonlocal_return``
 # return regions (``Plastic.region``); 7-9 coincide with the apex when sigma_t is the apex value
 ELASTIC, PLANE, EDGE_COMPRESSION, EDGE_EXTENSION, TENSION, PLANE_TENSION, TENSION_EDGE = range(7)
 CORNER_COMPRESSION, CORNER_EXTENSION, APEX = 7, 8, 9
@@ -88,6 +106,7 @@ class ViscoPlastic(eqx.Module):
     deps_eq: jnp.ndarray
     region: jnp.ndarray
     gamma_dot_p: jnp.ndarray
+    fluidity: jnp.ndarray | None = None  # g [1/s] of ``nonlocal_return`` (None for mu(I))
 
 
 def elastic_moduli(E, nu):
@@ -296,6 +315,57 @@ def mu_i_update(stress, strain_rate, spin, dt, E, nu, mu_s, mu_2, I_0, d_p, rho_
     K, G = elastic_moduli(jnp.asarray(E), jnp.asarray(nu))
     trial = elastic_trial(jaumann_rotation(stress, spin, dt), strain_rate * jnp.asarray(dt)[..., None], K, G)
     return mu_i_return(trial, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s)
+
+
+def nonlocal_return(stress, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s, A, dx, g_sum, n_nb) -> ViscoPlastic:
+    """Elasto-viscoplastic return with the nonlocal fluidity (one step; see the module docstring).
+
+    Args:
+        stress, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s: as in ``mu_i_return``.
+        A: nonlocal amplitude [-] >= 0 (0: the local mu(I) return); dx: cell size [m].
+        g_sum: sum of the fluidity [1/s] of the face neighbours that hold material, from the
+            step before; n_nb: how many there are [-].
+    Returns the :class:`ViscoPlastic` fields, region ``PLANE`` wherever g > 0, and ``fluidity``
+    g [1/s] (0 in disconnected cells).
+    """
+    local = mu_i_return(stress, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s)
+    dtype = local.stress.dtype
+    tiny = jnp.finfo(dtype).tiny
+    trial = jnp.broadcast_to(jnp.asarray(stress, dtype), local.stress.shape)
+    n = n_components(trial)
+    p, s = -_trace(trial) / 3.0, deviator(trial)
+    connected = p > 0.0
+    pc = jnp.where(connected, p, 1.0)
+    tau_tr = safe_sqrt(0.5 * ddot(s, s), tiny)
+    s_loc = deviator(local.stress)
+    tau_loc = safe_sqrt(0.5 * ddot(s_loc, s_loc), tiny)
+    flowing = connected & (local.region == PLANE) & (tau_loc > tiny)
+    g_loc = jnp.where(flowing, local.gamma_dot_p * pc / jnp.where(flowing, tau_loc, 1.0), 0.0)
+    mu = jnp.where(flowing, tau_loc, tau_tr) / pc
+    w = jnp.abs(mu - mu_s)
+    a = (A * d_p / dx) ** 2
+    den = a * n_nb + w
+    g = jnp.where(den > tiny, (a * g_sum + w * g_loc) / jnp.where(den > tiny, den, 1.0), g_loc)
+    g = jnp.where(connected, g, 0.0)
+    ratio = 1.0 / (1.0 + G * dt * g / pc)
+    relaxed = (-p)[..., None] * identity(n, dtype) + ratio[..., None] * s
+    moving = connected & (g > 0.0)
+    new = jnp.where(moving[..., None], relaxed, jnp.where(connected[..., None], trial, local.stress))
+    region = jnp.where(moving, PLANE, jnp.where(connected, ELASTIC, local.region)).astype(jnp.int32)
+    deps_p = compliance(trial - new, K, G)
+    deps_eq = math.sqrt(2.0 / 3.0) * safe_sqrt(ddot(deps_p, deps_p), tiny)
+    gamma_dot_p = jnp.where(connected, g * ratio * tau_tr / pc, local.gamma_dot_p)
+    return ViscoPlastic(stress=new, deps_p=deps_p, deps_eq=deps_eq, region=region, gamma_dot_p=gamma_dot_p,
+                        fluidity=g)
+
+
+def nonlocal_update(stress, strain_rate, spin, dt, E, nu, mu_s, mu_2, I_0, d_p, rho_s, A, dx, g_sum,
+                    n_nb) -> ViscoPlastic:
+    """One nonlocal-fluidity stress update: Jaumann rotation, elastic trial with strain_rate * dt,
+    ``nonlocal_return``; arguments as in ``mu_i_update`` and ``nonlocal_return``."""
+    K, G = elastic_moduli(jnp.asarray(E), jnp.asarray(nu))
+    trial = elastic_trial(jaumann_rotation(stress, spin, dt), strain_rate * jnp.asarray(dt)[..., None], K, G)
+    return nonlocal_return(trial, K, G, dt, mu_s, mu_2, I_0, d_p, rho_s, A, dx, g_sum, n_nb)
 
 
 def _check_surface(yield_surface, sigma_t=None):

@@ -62,6 +62,8 @@ SCENE_COMMON = {
     "precision": Key("str", "-", '"float32" or "float64" (the CLI then switches on jax_enable_x64)'),
 }
 
+MATERIAL_CHOICES = '"mohr_coulomb", "drucker_prager", "mu_i", "nonlocal" or "elastic"'
+
 FACTORY_KEYS = {
     "pulse": {
         "dim": Key("int", "-", "space dimensions: 1, 2 or 3"),
@@ -104,7 +106,7 @@ FACTORY_KEYS = {
                        "cahn_hilliard"),
         "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom", "mixed", "random" '
                      'or "layered"'),
-        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "hourglass": Key("float", "-", "viscous hourglass coefficient"),
         "shape": Key("str", "-", 'cross-section: "circle", "ellipse" or "square"'),
@@ -116,7 +118,7 @@ FACTORY_KEYS = {
         "height": Key("float", "m", "column height"),
         "length": Key("float", "m", "box length along the floor"),
         "dx": Key("float", "m", "cell size (min(width, height) / dx >= 4)"),
-        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
     },
@@ -127,7 +129,7 @@ FACTORY_KEYS = {
         "wall_speed": Key("float", "m/s", "speed of the bottom plate along +x (the top plate is fixed)"),
         "pressure": Key("float", "Pa", "isotropic confining pressure the plates hold, >= 0"),
         "effects": Key("strs", "-", "mechanics first, then convection and any of diffusion, percolation"),
-        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
     },
     "axial_drum": {
@@ -141,7 +143,7 @@ FACTORY_KEYS = {
         "fill_height": Key("float", "m", "height of the fill, 0 < fill_height <= height"),
         "dx": Key("float", "m", "cell size (min(width, height) / dx >= 8)"),
         "damping": Key("float", "-", "fraction of the nodal velocity removed per step (dynamic relaxation)"),
-        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
     },
     "two_blade_mixer": {
@@ -150,7 +152,7 @@ FACTORY_KEYS = {
         "blade_thickness": Key("float", "m", "blade thickness"),
         "gap": Key("float", "m", "gap between the blade tips and the vessel wall"),
         "dx": Key("float", "m", "cell size"),
-        "material": Key("str", "-", '"mohr_coulomb", "drucker_prager", "mu_i" or "elastic"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
     },
 }
@@ -174,6 +176,7 @@ PARAM_KEYS = {
     "mu_2": Key("float", "-", "mu(I) limiting friction coefficient at large I (material mu_i)"),
     "I_0": Key("float", "-", "mu(I) inertial-number scale, > 0 (material mu_i)"),
     "rho_s": Key("float", "kg/m^3", "grain density in I = gamma_dot d_p / sqrt(p / rho_s) (material mu_i)"),
+    "A_nl": Key("float", "-", "nonlocal amplitude of xi = A_nl d_p / sqrt(|mu - mu_s|), >= 0 (material nonlocal)"),
     "rpm": Key("float", "rev/min", "drum or rotation speed"),
     "fill": Key("float", "-", "filled fraction of the drum cross-section"),
     "repose": Key("float", "deg", "dynamic angle of repose of the prescribed rolling drum"),
