@@ -114,7 +114,8 @@ def main(argv=None):
                     help="no-slip wall (GranularMechanics.body_contact = 'stick')")
     ap.add_argument("--staircase", action="store_true",
                     help="staircase nodes in contact too (GranularMechanics.staircase_contact)")
-    ap.add_argument("--material", default="mohr_coulomb", help="mohr_coulomb, drucker_prager, mu_i or nonlocal")
+    ap.add_argument("--material", default="mohr_coulomb",
+                    help="mohr_coulomb, drucker_prager, mu_i or nonlocal")
     ap.add_argument("--hourglass", type=float, default=0.05, help="viscous hourglass coefficient [-]")
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")

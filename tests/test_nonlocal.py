@@ -56,9 +56,9 @@ def _steady_fluidity(trial, A, grid, live, sweeps):
 
 
 def _step_case(n_cells, length=0.2, A=0.48):
-    """1D column (n, 1) of length [m] (18 xi: the zero-flux ends are e^-9 away): flowing (mu above mu_s) in x < 0, below mu_s by the same
-    |mu - mu_s| in x > 0, so xi is uniform and g = g0 (1 - e^(x/xi) / 2) for x < 0,
-    g0 e^(-x/xi) / 2 for x > 0."""
+    """1D column (n, 1) of length [m] (18 xi: the zero-flux ends are e^-9 away): flowing (mu
+    above mu_s) in x < 0, below mu_s by the same |mu - mu_s| in x > 0, so xi is uniform and
+    g = g0 (1 - e^(x/xi) / 2) for x < 0, g0 e^(-x/xi) / 2 for x > 0."""
     dx = length / n_cells
     grid = Grid((n_cells, 1), dx, origin=(-length / 2, 0.0))
     x = grid.axis_coords(0)
@@ -145,7 +145,8 @@ def test_flow_drum_zero_amplitude_is_mu_i_and_the_fluidity_spreads(precision):
     base = jg.Params(E=1e5, rpm=30.0)
     t_end = 200 * _drum("mu_i").dt
     local = jg.simulate_pure(_drum("mu_i", precision), base, t_end, t_end).final.mechanics
-    zero = jg.simulate_pure(_drum("nonlocal", precision), base.replace(A_nl=0.0), t_end, t_end).final.mechanics
+    scene = _drum("nonlocal", precision)
+    zero = jg.simulate_pure(scene, base.replace(A_nl=0.0), t_end, t_end).final.mechanics
     tol = 1e-9 if precision == "float64" else 1e-3
     scale = float(jnp.max(jnp.abs(local.vel)))
     np.testing.assert_allclose(zero.vel, local.vel, rtol=0, atol=tol * scale)

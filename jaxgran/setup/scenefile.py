@@ -176,7 +176,7 @@ PARAM_KEYS = {
     "mu_2": Key("float", "-", "mu(I) limiting friction coefficient at large I (material mu_i)"),
     "I_0": Key("float", "-", "mu(I) inertial-number scale, > 0 (material mu_i)"),
     "rho_s": Key("float", "kg/m^3", "grain density in I = gamma_dot d_p / sqrt(p / rho_s) (material mu_i)"),
-    "A_nl": Key("float", "-", "nonlocal amplitude of xi = A_nl d_p / sqrt(|mu - mu_s|), >= 0 (material nonlocal)"),
+    "A_nl": Key("float", "-", "nonlocal amplitude, xi = A_nl d_p / sqrt(|mu - mu_s|) (material nonlocal)"),
     "rpm": Key("float", "rev/min", "drum or rotation speed"),
     "fill": Key("float", "-", "filled fraction of the drum cross-section"),
     "repose": Key("float", "deg", "dynamic angle of repose of the prescribed rolling drum"),
