@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def figure(rows, path):
     quantities = [("angle_deg", "dynamic angle [deg]", 1.0), ("layer_m", "flowing layer [mm]", 1e3),
                   ("u_top_m_s", "top downslope speed [m/s]", 1.0),
                   ("vel_rms_rel", "RMS velocity difference / DEM RMS speed [-]", 1.0)]
-    for material, marker in (("mohr_coulomb", "o"), ("mu_i", "s")):
+    for material, marker in (("mohr_coulomb", "o"), ("mu_i", "s"), ("nonlocal", "^")):
         for E, colour in ((1e5, "C0"), (1e6, "C1"), (3e6, "C2")):
             sel = sorted((r for r in rows if r["material"] == material and r["E_Pa"] == E),
                          key=lambda r: r["dx_m"])
@@ -122,8 +123,9 @@ def profile_figure(rows, path):
     from b1_drum import DEM_MIN_FILL
 
     dem = dem_surface_reference()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5), sharey=True)
-    for ax, material in zip(axes, ("mohr_coulomb", "mu_i")):
+    materials = [m for m in ("mohr_coulomb", "mu_i", "nonlocal") if any(r["material"] == m for r in rows)]
+    fig, axes = plt.subplots(1, len(materials), figsize=(5 * len(materials), 4.5), sharey=True, squeeze=False)
+    for ax, material in zip(axes[0], materials):
         sel = [r for r in rows if r["material"] == material and r["E_Pa"] == 1e5 and "profile" in r]
         for r in sorted(sel, key=lambda r: -r["dx_m"]):
             p = r["profile"]
@@ -135,10 +137,15 @@ def profile_figure(rows, path):
             ok = d["layer_count_normal"] >= 20
             ax.plot(d["layer_u_down_normal"][ok], d["layer_depth_normal"][ok] * 1e3, "k--",
                     label="DEM drum40")
+            # solid-body rotation (15 rpm) on the DEM's normal: the axis lies h above its surface line
+            h = abs(float(d["surface_intercept"])) / math.hypot(1.0, float(d["surface_slope"]))
+            z = np.linspace(0.0, 0.03, 7)
+            ax.plot(-2 * math.pi * 15.0 / 60 * (z + h), z * 1e3, color="0.6", lw=1,
+                    label="solid-body rotation")
         ax.axvline(0, color="k", lw=0.5)
         ax.set(xlabel="mean downslope velocity [m/s]", title=f"{material}, E = 1e5 Pa", ylim=(30, -4))
         ax.legend(fontsize=8)
-    axes[0].set_ylabel("depth below the surface, on the normal through the axis [mm]")
+    axes[0][0].set_ylabel("depth below the surface, on the normal through the axis [mm]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -89,6 +89,7 @@ SHEAR_DX, SHEAR_LENGTH, SHEAR_SPEED, SHEAR_FAST = 2e-3, 0.02, 0.66, 5.0  # [m], 
 FLOW_GRAD_FIELDS = ("phi", "mu", "fill", "rpm", "chi")
 SHEAR_GRAD_FIELDS = ("phi", "chi")
 MU_I_GRAD_FIELDS = ("mu_s", "mu_2", "I_0")  # in place of phi with material "mu_i"
+NONLOCAL_GRAD_FIELDS = MU_I_GRAD_FIELDS + ("A_nl",)  # and with material "nonlocal"
 TRANSPORT_GRAD_FIELDS = ("chi", "l_seg", "b_seg", "zeta", "fill", "rpm")
 
 
@@ -191,6 +192,11 @@ CASES = (
           note="no rate dependence (Drucker-Prager at mu_s)"),
     _flow("mechanics/mu_i I_0=1e-3+dx=finest", ("I_0", 1e-3), dx=FLOW_FINE, material="mu_i",
           note="friction near mu_2 at any flow"),
+    _flow("mechanics/nonlocal", material="nonlocal", note="nonlocal fluidity, A = 0.48 (Henann & Kamrin)"),
+    _flow("mechanics/nonlocal+float32", material="nonlocal", precision="float32"),
+    _flow("mechanics/nonlocal+Fr=3+fill=95%", ("rpm", FR3), ("fill", 0.95), material="nonlocal"),
+    _flow("mechanics/nonlocal A=5+dx=finest", ("A_nl", 5.0), dx=FLOW_FINE, material="nonlocal",
+          note="cooperativity length 10 grains: fluidity spread over the bed"),
     _transport("transport/base"),
     _transport("transport/chi=0", ("chi", 0.0)),
     _transport("transport/chi=1", ("chi", 1.0)),
@@ -290,8 +296,9 @@ def gradient(case: Case, scene, params) -> dict:
     fn, names = {"mechanics": (_flow_gradient, FLOW_GRAD_FIELDS),
                  "shear": (_mixing_gradient, SHEAR_GRAD_FIELDS),
                  "transport": (_mixing_gradient, TRANSPORT_GRAD_FIELDS)}[case.kind]
-    if case.material == "mu_i":
-        names = tuple(n for n in names if n != "phi") + MU_I_GRAD_FIELDS
+    if case.material in ("mu_i", "nonlocal"):
+        extra = MU_I_GRAD_FIELDS if case.material == "mu_i" else NONLOCAL_GRAD_FIELDS
+        names = tuple(n for n in names if n != "phi") + extra
     g = fn(scene, params, t_end, t_end / 2, names)
     return {k: float(v) for k, v in g.items()}
 
@@ -539,7 +546,8 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "solver, which has no rolling-regime assumption. The coarsest dx is the scene's limit "
         f"D / 12 = {1e3 * COARSEST:.2f} mm, the finest {1e3 * FLOW_FINE:g} mm (the scene's default). "
         "The mu(I) cases use the material `mu_i` with the Params defaults (Jop et al. 2006, "
-        "glass beads) and take the gradient in mu_s, mu_2 and I_0 in place of phi.",
+        "glass beads) and take the gradient in mu_s, mu_2 and I_0 in place of phi; the nonlocal "
+        "cases (material `nonlocal`, A_nl = 0.48 unless said) also in A_nl.",
         f"* **transport**: the prescribed rolling drum `jg.scenes.prescribed_drum` (dx = "
         f"{1e3 * TRANSPORT_DX:g} mm, effects diffusion + percolation + convection, dt = "
         f"{TRANSPORT_DT:g} s at 15 rpm and 15 / rpm times that above, chi = 0.1, l_seg = 0.1 mm, "
