@@ -87,7 +87,8 @@ def flow_settings(exp):
     al.'s glass beads at dx = d_p = 2 mm, E = 1e5 Pa, b1_convergence's converged setting; or
     the ``calibrated.json`` of b1c_calibrate_mu_i.py) at its dx and E (5 mm with --quick)."""
     m = json.loads(Path(exp.args.material_file).read_text())
-    params = PARAMS.replace(E=m["E_Pa"], mu_s=m["mu_s"], mu_2=m["mu_2"], I_0=m["I_0"])
+    params = PARAMS.replace(E=m["E_Pa"], mu_s=m["mu_s"], mu_2=m["mu_2"], I_0=m["I_0"],
+                            **({"A_nl": m["A_nl"]} if "A_nl" in m else {}))
     dx = 5e-3 if exp.quick else m["dx_m"]
     numerical = {"material": m["material"], "dx_per_d_p": m["dx_m"] / params.d_p}
     return dx, params, m["material"], numerical, m["origin"]
@@ -251,9 +252,14 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
 
 
 def main():
-    exp = start(__file__, __doc__, lambda p: p.add_argument(
-        "--material-file", default=str(MATERIAL_FILE),
-        help="the flow material: mu_i_glass_beads.json (default) or b1c_calibrate_mu_i.py's calibrated.json"))
+    def options(p):
+        p.add_argument("--material-file", default=str(MATERIAL_FILE),
+                       help="the flow material: mu_i_glass_beads.json (default), nonlocal_glass_beads.json "
+                            "or b1c_calibrate_mu_i.py's calibrated.json")
+        p.add_argument("--no-install", action="store_true",
+                       help="leave experiments/calibrated_params.json as it is (a comparison run)")
+
+    exp = start(__file__, __doc__, options)
     quick = exp.quick
     dx, params, material, numerical, origin = flow_settings(exp)
     flow = flow_run(exp, dx, params, material)
@@ -272,13 +278,14 @@ def main():
           f"l_seg fit {res_seg['fit']['l_seg_m']:.3g} m, I {res_seg['fit']['I_hard_at_rev']}, "
           f"DEM {res_seg['dem_I_at_rev']}")
     keys = ("phi", "mu", "rho", "nu", "psi", "cohesion") + (
-        ("mu_s", "mu_2", "I_0", "rho_s", "d_p") if material == "mu_i" else ())
+        ("mu_s", "mu_2", "I_0", "rho_s", "d_p") if material in ("mu_i", "nonlocal") else ()) + (
+        ("A_nl",) if material == "nonlocal" else ())
     solid = {k: params.to_dict()[k] for k in keys}
     calibration = {"params": {**solid, "chi": res40["fit"]["chi"], "l_seg": res_seg["fit"]["l_seg_m"]},
                    "fitted_on": f"drum40 (chi), seg40 (l_seg); {origin}",
                    "numerical": {**numerical, "E_Pa": params.E, "tracer_dt_s": DT}}
     (exp.dir / "calibrated_params.json").write_text(json.dumps(calibration, indent=1))
-    if not quick:  # the file experiments/predict_drum.py predicts with
+    if not (quick or exp.args.no_install):  # the file experiments/predict_drum.py predicts with
         target = Path(__file__).resolve().parent / "calibrated_params.json"
         target.write_text(json.dumps(calibration, indent=1))
     exp.finish({"dx": dx, "material": material, "params": params.to_dict(), "tracer_dt": DT, "bins_m": H,
