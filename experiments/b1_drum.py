@@ -94,6 +94,64 @@ def flow_measures(scene, traj, period):
             "vel": vel, "nodal_m": nodal_m, "evf": evf}
 
 
+def passive_bed(scene, traj, period, depth_min=0.015, band=5e-3):
+    """Does the bed below the flowing layer turn with the drum? Over the last half revolution:
+    per radial band of width ``band`` [m], the mass-weighted mean tangential (counter-clockwise)
+    nodal velocity over the solid-body omega r, and the mean plastic shear rate [1/s] of the
+    full cells, both counted more than ``depth_min`` [m] below the free surface (the line fitted
+    through the column heights over the DEM's x range). Returns rows (r_lo, r_hi, ratio,
+    mean shear rate, nodes)."""
+    last = np.asarray(traj.t) >= float(traj.t[-1]) - 0.5 * period - 1e-9
+    vel, nodal_m, evf = bed.time_mean_flow(np.asarray(traj.mechanics.vel)[last],
+                                           np.asarray(traj.mechanics.m)[last], np.asarray(traj.evf)[last],
+                                           scene.grid)
+    gd = np.asarray(traj.mechanics.gamma_dot)[last].mean(0)
+    m = np.asarray(traj.mechanics.m)[last].mean(0)
+    h = np.asarray(bed.surface_height(jnp.asarray(evf), scene.grid, scene.motion.solid(scene.grid)))
+    cols = (scene.grid.axis_coords(0) >= X_RANGE[0]) & (scene.grid.axis_coords(0) <= X_RANGE[1])
+    slope, icept = np.polyfit(scene.grid.axis_coords(0)[cols], h[cols], 1)
+    below = lambda x, y: (slope * x + icept - y) * np.cos(np.arctan(slope)) > depth_min  # noqa: E731
+    omega = 2 * np.pi / period
+    xn, yn = (np.asarray(c) for c in scene.grid.nodes())
+    rn = np.hypot(xn, yn)
+    v_t = (-yn * vel[..., 0] + xn * vel[..., 1]) / np.where(rn > 0, rn, 1.0)
+    xc, yc = (np.asarray(c) for c in scene.grid.cell_centers())
+    rc = np.hypot(xc, yc)
+    rows = []
+    for lo in np.arange(0.0, 0.5 * DIAMETER, band):
+        nodes = (rn >= lo) & (rn < lo + band) & below(xn, yn) & (nodal_m > 0.5 * nodal_m.max())
+        cells = (rc >= lo) & (rc < lo + band) & below(xc, yc) & (m > 0.9)
+        if nodes.sum() and cells.sum():
+            ratio = float(np.sum(v_t[nodes] * nodal_m[nodes]) / np.sum(omega * rn[nodes] * nodal_m[nodes]))
+            rows.append((float(lo), float(lo + band), ratio, float(gd[cells].mean()), int(nodes.sum())))
+    return rows
+
+
+def dem_passive_bed(depth_min=0.015, band=5e-3):
+    """:func:`passive_bed`'s turning ratio for drum40's particle field (2.5 mm cells weighted by
+    their particle samples, below its line of top-most centres; 15 rpm): rows (r_lo, r_hi,
+    ratio, cells), or None without the DEM file."""
+    path = shared_dir() / "dem" / "drum40" / "drum40_flow.npz"
+    if not path.is_file():
+        return None
+    d = np.load(path)
+    x, y = np.meshgrid(d["x_centres"], d["y_centres"], indexing="ij")  # arrays are [ix, iy]
+    vx, vy, n = d["vx_mean"], d["vy_mean"], d["samples"].astype(float)
+    slope, icept = float(d["surface_slope"]), float(d["surface_intercept"])
+    below = (slope * x + icept - y) * np.cos(np.arctan(slope)) > depth_min
+    r = np.hypot(x, y)
+    ok = below & (n > 0) & np.isfinite(vx) & np.isfinite(vy)
+    v_t = (-y * np.nan_to_num(vx) + x * np.nan_to_num(vy)) / np.where(r > 0, r, 1.0)
+    omega = 2 * np.pi * 15.0 / 60.0
+    rows = []
+    for lo in np.arange(0.0, 0.5 * DIAMETER, band):
+        sel = ok & (r >= lo) & (r < lo + band)
+        if sel.sum():
+            rows.append((float(lo), float(lo + band),
+                         float(np.sum(v_t[sel] * n[sel]) / np.sum(omega * r[sel] * n[sel])), int(sel.sum())))
+    return rows
+
+
 def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
     """Share of the bed's plastic shear (sum of gamma_dot m over the last half revolution) in
     the cells less than ``depth_max`` [m] below the fitted free surface, next to the share of

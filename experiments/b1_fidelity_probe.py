@@ -17,8 +17,9 @@ elastic limit at the E of the row (so dt follows E, see scenes.drum).
 Run:  python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3] [--E 1e5 1e6]
           [--revs 2] [--phi 25] [--mu 0.3] [--stick] [--material mu_i] [--hourglass 0]
           [--bulk-viscosity 0] [--field-limiter vanleer] [--dt-factor 0.316]
-          [--approach-width 0] [--slip-width 0] [--loose-width 0] [--saves-per-rev 80]
-Prints a table and, last, one JSON line with every row.
+          [--approach-width 0] [--slip-width 0] [--loose-width 0] [--saves-per-rev 80] [--fill 0.4]
+Prints a table (under each row: how the bed more than 15 mm below the surface turns,
+b1_drum.passive_bed) and, last, one JSON line with every row.
 """
 
 from __future__ import annotations
@@ -32,7 +33,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from b1_drum import dem_surface_reference, dem_velocity_error, flow_measures  # noqa: E402  (x64)
+from b1_drum import (  # noqa: E402
+    dem_passive_bed,
+    dem_surface_reference,
+    dem_velocity_error,
+    flow_measures,
+    passive_bed,
+)
 
 import jaxgran as jg  # noqa: E402
 
@@ -46,7 +53,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
         hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
-        slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80):
+        slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80, fill: float = 0.4):
     """One drum run of ``revs`` revolutions: (row of the table, b1_drum.flow_measures' dict with
     the mean fields of the last half revolution). ``material_params``: Params fields of the material set
     beside phi (e.g. mu(I)'s mu_s, I_0). The numerical knobs (hourglass, bulk viscosity, field
@@ -55,7 +62,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
     changes, never to fit the DEM."""
     import dataclasses
 
-    params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=0.4).replace(**(material_params or {}))
+    params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=fill).replace(**(material_params or {}))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), precision="float64", params=params,
                            material=material, hourglass=hourglass)
     scene = dataclasses.replace(scene, dt=scene.dt * dt_factor, motion=dataclasses.replace(
@@ -85,7 +92,8 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "dem_rms_speed_m_s": err["dem_rms_speed_m_s"] if err else None,
             "mass_error": float(abs(m.sum((1, 2)) / m[0].sum() - 1).max()),
             "evf_max": float(np.asarray(traj.evf).max()), "wall_s": round(wall, 1),
-            "material_params": material_params or {},
+            "material_params": material_params or {}, "fill": fill,
+            "passive_bed": passive_bed(scene, traj, period),
             "profile": {"depth_m": fm["depth_m"].tolist(), "u_down_m_s": fm["u_down_m_s"].tolist(),
                         "fill": fm["fill"].tolist()}}, fm
 
@@ -100,6 +108,8 @@ def print_dem_reference():
           f"from 20 = mean evf >= {ref['min_fill']:.3f}; its particle density is half the bulk's "
           f"{ref['half_density_depth_m'] * 1e3:.2f} mm below its line of top-most centres (our depth 0: "
           "the mean evf's 1/2 level)")
+    print("DEM drum40 bed > 15 mm below its surface, per radial band [mm]: v_t / (omega r): "
+          + "; ".join(f"{lo * 1e3:.0f}-{hi * 1e3:.0f}: {q:.3f}" for lo, hi, q, _ in dem_passive_bed()))
 
 
 def main(argv=None):
@@ -120,6 +130,7 @@ def main(argv=None):
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
     ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
+    ap.add_argument("--fill", type=float, default=0.4, help="filled fraction (drum40: 0.4) [-]")
     ap.add_argument("--saves-per-rev", type=int, default=80,
                     help="saves per revolution (the samples of the means)")
     ap.add_argument("--approach-width", type=float, default=0.0,
@@ -146,17 +157,21 @@ def main(argv=None):
                       hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
                       field_limiter=a.field_limiter, dt_factor=a.dt_factor,
                       approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width,
-                      material_params=material_params or None, saves_per_rev=a.saves_per_rev)
+                      material_params=material_params or None, saves_per_rev=a.saves_per_rev, fill=a.fill)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
                   f"{r['wall_s']:7.1f}", flush=True)
+            print("    bed > 15 mm below the surface, per radial band [mm]: v_t / (omega r), plastic shear "
+                  "rate [1/s]: " + "; ".join(f"{lo * 1e3:.0f}-{hi * 1e3:.0f}: {q:.3f}, {g:.2f}"
+                                             for lo, hi, q, g, _ in r["passive_bed"]), flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,
                       "approach_width": a.approach_width, "slip_width": a.slip_width,
                       "loose_width": a.loose_width, "material_params": material_params,
-                      "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "rows": rows}))
+                      "stick": a.stick, "staircase_contact": a.staircase, "revs": a.revs, "fill": a.fill,
+                      "rows": rows}))
 
 
 if __name__ == "__main__":
