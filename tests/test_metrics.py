@@ -163,3 +163,36 @@ def test_the_profile_measure_takes_its_floor_and_origin_from_the_dem_profile():
         pytest.skip("shared/dem/drum40 not present")
     assert abs(ref["min_fill"] - DEM_MIN_FILL) < 1e-12
     assert abs(ref["half_density_depth_m"]) < 0.2e-3
+
+
+def test_passive_bed_reads_one_for_solid_body_rotation():
+    """b1_drum.passive_bed on a drum state turned into exact solid-body rotation (omega of a
+    15 rpm period, every save the same) gives v_t / (omega r) = 1 in every band, and the plastic
+    shear rate it is handed."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from b1_drum import passive_bed
+
+    import jaxgran as jg
+
+    params = jg.Params(E=1e5, rho=930.0, fill=0.4)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=params)
+    traj = jg.simulate_pure(scene, params, scene.dt, scene.dt)
+    period = 4.0
+    omega = 2 * np.pi / period
+    x, y = scene.grid.nodes(jnp.float64)
+    vel = jnp.stack([-omega * y, omega * x], -1)
+    mech = traj.mechanics
+    n = mech.vel.shape[0]
+    mech = dataclasses.replace(mech, vel=jnp.broadcast_to(vel, (n,) + vel.shape),
+                               gamma_dot=jnp.full_like(mech.gamma_dot, 0.25),
+                               m=jnp.broadcast_to(mech.m[:1], mech.m.shape))
+    traj = dataclasses.replace(traj, mechanics=mech, evf=jnp.broadcast_to(traj.evf[:1], traj.evf.shape),
+                               t=jnp.asarray([0.0, period]))
+    rows = passive_bed(scene, traj, period)
+    assert len(rows) >= 2
+    for lo, hi, ratio, rate, nodes in rows:
+        assert abs(ratio - 1.0) < 1e-12 and abs(rate - 0.25) < 1e-12 and nodes > 0, (lo, hi, ratio, rate)
