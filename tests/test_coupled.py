@@ -131,6 +131,14 @@ def test_flow_series_read_back_from_hdf5(tmp_path):
     for name in MECHANICS_FIELDS:
         np.testing.assert_array_equal(run.mechanics[name], np.asarray(getattr(traj.mechanics, name)))
     assert run.mechanics["torque"].shape == (3, 1)
+    # a file written before the nonlocal material has no fluidity series: read as zero
+    import h5py
+
+    with h5py.File(out, "a") as f:
+        del f["mechanics/fluidity"]
+    old = jg.io.load(out, as_trajectory=True)
+    assert old.mechanics["fluidity"].shape == run.mechanics["fluidity"].shape
+    assert not np.any(old.mechanics["fluidity"])
 
 
 def test_blow_up_of_the_flow_stops_with_field_and_node(tmp_path, monkeypatch):

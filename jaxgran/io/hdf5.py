@@ -291,7 +291,7 @@ def _mechanics_group(f, group: str, path: str, grid: Grid, n: int, saves: int | 
     tails = {"vel": nodes + (d,), "stress": grid.shape + (4 if d == 2 else 6,), "eps_p": grid.shape,
              "m": grid.shape, "force": nodes + (d,), "torque": None, "gamma_dot": grid.shape,
              "fluidity": grid.shape}
-    out = {}
+    out: dict[str, np.ndarray] = {}
     for name, tail in tails.items():
         ndim = 2 if tail is None else 1 + len(tail)
         # fluidity: files written before the nonlocal material have none (zero fluidity)
