@@ -9,17 +9,18 @@ mu_s and I_0 of mu(I) (mu_2 kept at Jop et al.'s 0.643), from Jop et al.'s glass
 (0.382, 0.279).
 
 Procedure: the drum spins up from rest for 1.5 revolutions with the starting parameters; every
-calibration run continues from that state (``jg.calibrate(initial_state=...)``) for 0.75
+calibration run continues from that state (``jg.calibrate(initial_state=...)``) for one
 revolution and is compared over its last half revolution with (1) the DEM's dynamic angle,
 29.0 deg, fitted over the DEM's x range, and (2) the DEM's time-averaged downslope velocity
 profile along the normal to its surface line through the axis (``drum40_flow.npz``, depths
 0.5-28.5 mm), sampled at the same points in the mean nodal velocity (weight: 1 cm/s counts as
-1 deg). Forward-mode gradients, Adam (step 0.02 in log space). Then the fitted material is run from rest for 2
-revolutions and measured as b1_convergence measures every row (angle, layer, top speed, bed
-rotation ratio, RMS velocity difference), next to the DEM's and the start's.
+1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``:
+Gauss-Newton with the forward-mode Jacobian, in log space). Then the fitted material is run
+from rest for 2 revolutions and measured as b1_convergence measures every row (angle, layer,
+top speed, bed rotation ratio, RMS velocity difference), next to the DEM's and the start's.
 
 Run:  python experiments/b1c_calibrate_mu_i.py [--quick] [--out DIR]
---quick: dx 5 mm, 2 iterations (~5 min). Full: 3 iterations, ~45 min on two loaded cores.
+--quick: dx 5 mm, 2 iterations (~5 min). Full: 8 iterations, ~40 min on two cores.
 Writes DIR/b1c/result.json, calibrated.json (the fitted material, for c1d_tracer_fit.py
 --material-file), fields.png (our and the DEM's velocity fields) and profile.png; prints the
 table and, last, one JSON line.
@@ -32,7 +33,6 @@ import math
 import time
 
 import numpy as np
-import optax
 from b1_drum import X_RANGE, dem_velocity_error
 from b1_fidelity_probe import run
 from common import PRECISION, log, shared_dir, start
@@ -41,6 +41,7 @@ import jaxgran as jg
 from jaxgran import bed
 from jaxgran.analysis.tracers import nodal_velocity_at
 from jaxgran.fit import targets
+from jaxgran.fit.calibrate import LevenbergMarquardt
 from jaxgran.mechanics.lagrangian import stable_dt
 
 PERIOD, E, WALL_MU = 4.0, 1e5, 0.3
@@ -87,11 +88,11 @@ def register(window):
 def main():
     exp = start(__file__, __doc__)
     dx = 5e-3 if exp.quick else 2e-3
-    steps = 2 if exp.quick else 3
+    steps = 2 if exp.quick else 8
     dt = 0.9 * float(stable_dt(E, START.nu, START.rho, dx, 0.5))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), dt=dt, precision=PRECISION,
                            material="mu_i")
-    save, run_t, window = 0.1, 0.75 * PERIOD, 0.5 * PERIOD
+    save, run_t, window = 0.1, 1.0 * PERIOD, 0.5 * PERIOD
     register(window)
     clock = time.perf_counter()
     spin = exp.simulate("spin-up", scene, START, 1.5 * PERIOD, save)
@@ -100,7 +101,7 @@ def main():
     tgs = [jg.Target("drum40_angle", tuple(t_angle), (DEM_ANGLE,) * len(t_angle)),
            jg.Target("drum40_profile", tuple(depth), tuple(u_dem), weight=PROFILE_WEIGHT)]
     fit = jg.calibrate(scene, START, tgs, fit=FIT, steps=steps, t_end=run_t, save_every=save,
-                       optimizer=optax.adam(0.02), mode="forward", progress=True,
+                       optimizer=LevenbergMarquardt(), mode="forward", progress=True,
                        initial_state=spin.final, history=exp.path("history.json"))
     fit_s = time.perf_counter() - clock
     log(f"[b1c] fitted {dict((n, float(getattr(fit.params, n))) for n in FIT)} in {fit_s:.0f} s")

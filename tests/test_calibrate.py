@@ -8,7 +8,14 @@ import pytest
 import jaxgran as jg
 from jaxgran.fit import history
 from jaxgran.fit.bounds import DEFAULT_BOUNDS, Bound, bound_for
-from jaxgran.fit.calibrate import Objective, resolve_mode, time_plan, value_and_grad
+from jaxgran.fit.calibrate import (
+    LevenbergMarquardt,
+    Objective,
+    residuals_and_jacobian,
+    resolve_mode,
+    time_plan,
+    value_and_grad,
+)
 
 FITTABLE = ("chi", "l_seg", "b_seg", "zeta", "rpm", "fill", "repose", "layer_depth")
 T_END, SAVE = 1.0, 0.1
@@ -48,6 +55,47 @@ def test_recovers_chi_from_a_mixing_curve(mixing_target):
     assert fit.loss.dtype == np.float64
     t, M = fit.curves[0]
     np.testing.assert_allclose(np.interp(mixing_target.t, t, M), mixing_target.values, atol=2e-3)
+
+
+def test_levenberg_marquardt_recovers_two_parameters_in_a_few_iterations():
+    """chi and rpm of a synthetic mixing curve from 2x and 0.8x their values: Gauss-Newton
+    steps reach them to 1e-6 in 8 iterates, where 8 Adam steps are still percents away; the
+    loss of the returned (best) iterate is the smallest of all iterates."""
+    truth = jg.Params(chi=0.2, rpm=12.0)
+    target = _synthetic(MIXING, truth, "mixing_index", ("chi", "rpm"))
+    start = jg.Params(chi=0.1, rpm=9.6)
+    lm = jg.calibrate(MIXING, start, target, fit=("chi", "rpm"), steps=8, optimizer=LevenbergMarquardt())
+    assert lm.mode == "forward" and lm.iterations == 8 and lm.loss.shape == (9,)
+    assert abs(lm.params.chi / 0.2 - 1) < 1e-6 and abs(lm.params.rpm / 12.0 - 1) < 1e-6, lm.history
+    assert lm.loss[-1] == min(lm.loss) and lm.loss[-1] < 1e-12 * lm.loss[0]
+    assert lm.history["chi"][-1] == lm.params.chi
+    adam = jg.calibrate(MIXING, start, target, fit=("chi", "rpm"), steps=8)
+    assert abs(adam.params.chi / 0.2 - 1) > 1e-2
+
+
+def test_levenberg_marquardt_residuals_square_to_the_loss_and_give_its_gradient(mixing_target):
+    """sum r^2 is the loss and 2 J^T r its forward-mode gradient (to round-off); a step that
+    does not lower the loss is dropped and raises the damping; bad settings are refused."""
+    p0 = jg.Params(chi=0.1)
+    obj, data = _objective(MIXING, ("chi",), (mixing_target,), T_END, SAVE)
+    u = jnp.asarray(obj.unconstrained(p0))
+    r, J, _ = residuals_and_jacobian(obj, u, p0, data)
+    (value, _), grad = value_and_grad(obj, "forward", u, p0, data)
+    assert r.shape == (len(mixing_target.t),) and J.shape == (len(mixing_target.t), 1)
+    np.testing.assert_allclose(float(jnp.sum(r * r)), float(value), rtol=1e-13)
+    np.testing.assert_allclose(2.0 * J.T @ r, grad, rtol=1e-12)
+    lm = LevenbergMarquardt(lam=0.1)
+    nxt, state = lm.update(lm.init(u, r.shape[0]), u, r, J)
+    assert float(state["loss"]) == pytest.approx(float(value))
+    assert float(state["lam"]) == pytest.approx(0.1 / 3)
+    worse, state2 = lm.update(state, nxt, 2.0 * r, J)
+    np.testing.assert_array_equal(state2["u"], u)
+    assert float(state2["lam"]) == pytest.approx(0.4 / 3)
+    assert float(jnp.max(jnp.abs(worse - u))) <= lm.max_step + 1e-15
+    with pytest.raises(jg.ParameterError, match="increase"):
+        LevenbergMarquardt(increase=1.0)
+    with pytest.raises(jg.ParameterError, match="mode"):
+        jg.calibrate(MIXING, p0, mixing_target, steps=1, optimizer=lm, mode="reverse")
 
 
 @pytest.mark.heavy
@@ -136,6 +184,18 @@ def test_resumed_calibration_ends_where_an_uninterrupted_one_does(tmp_path, mixi
     assert resumed.params.chi == full.params.chi
     with pytest.raises(jg.JaxgranError, match="another calibration"):
         jg.calibrate(MIXING, jg.Params(chi=0.06), mixing_target, steps=8, history=path)
+    with pytest.raises(jg.JaxgranError, match="another calibration"):  # another optimiser's history
+        jg.calibrate(MIXING, start, mixing_target, steps=8, history=path, optimizer=LevenbergMarquardt())
+
+
+def test_resumed_levenberg_marquardt_ends_where_an_uninterrupted_one_does(tmp_path, mixing_target):
+    start, lm = jg.Params(chi=0.05), LevenbergMarquardt()
+    full = jg.calibrate(MIXING, start, mixing_target, steps=5, optimizer=lm)
+    path = str(tmp_path / "lm.json")
+    jg.calibrate(MIXING, start, mixing_target, steps=2, history=path, optimizer=lm)
+    resumed = jg.calibrate(MIXING, start, mixing_target, steps=5, history=path, optimizer=lm)
+    np.testing.assert_array_equal(resumed.loss, full.loss)
+    assert resumed.params.chi == full.params.chi
 
 
 def test_bounds_map_into_their_range_and_back():

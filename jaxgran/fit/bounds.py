@@ -37,6 +37,10 @@ DEFAULT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "shear_rate": (0.0, None),  # [1/s], log
     "phi": (0.0, 90.0),  # friction angle [deg], sigmoid
     "mu": (0.0, None),  # wall friction [-], log
+    "mu_s": (0.0, None),  # mu(I) static friction [-], log
+    "mu_2": (0.0, None),  # mu(I) limiting friction [-], log
+    "I_0": (0.0, None),  # mu(I) inertial-number scale [-], log
+    "A_nl": (0.0, None),  # nonlocal amplitude [-], log
 }
 
 

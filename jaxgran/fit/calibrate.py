@@ -6,7 +6,10 @@ target's times (see :mod:`jaxgran.fit.targets`). Fitted parameters are optimised
 unconstrained space (:mod:`jaxgran.fit.bounds`: log for positive parameters, a sigmoid onto
 ``(lo, hi)`` where bounds are given). Gradients come from forward mode (one tangent per fitted
 parameter, batched with ``vmap``: cheapest for a handful of scalars, no memory growth) or
-reverse mode (``jax.grad`` through the driver's per-save-interval checkpoints).
+reverse mode (``jax.grad`` through the driver's per-save-interval checkpoints). The steps are
+an optax optimiser's (Adam by default) or Levenberg-Marquardt's (:class:`LevenbergMarquardt`:
+Gauss-Newton on the targets' residuals with their forward-mode Jacobian, damped where a step
+fails; a few iterations on least-squares problems of a handful of parameters).
 """
 
 from __future__ import annotations
@@ -25,13 +28,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..core.errors import JaxgranError, ParameterError, require
+from ..core.errors import JaxgranError, ParameterError, is_number, require
 from ..core.params import Params
 from ..run.driver import check_stability, plan, setup, simulate_pure
 from ..setup.scenes import Scene
 from . import history as fit_history
 from .bounds import Bound, bound_for
-from .targets import Target, abscissa, observe, squared_error
+from .targets import Target, abscissa, interpolate, observe, squared_error
 
 MODES = ("auto", "forward", "reverse")
 FORWARD_MAX = 4  # mode="auto": forward mode up to this many fitted parameters
@@ -91,6 +94,14 @@ class Objective:
     def loss(self, u, base: Params, data, start=None) -> jax.Array:
         return self.loss_and_curves(u, base, data, start)[0]
 
+    def residuals_and_curves(self, u, base: Params, data, start=None):
+        """The residuals ``sqrt(weight / n) (y(t_i) - values_i)`` of every target, joined
+        (their squares sum to the loss), and the simulated curves."""
+        curves = self.curves(u, base, start)
+        parts = [jnp.sqrt(w / t.shape[0]) * (interpolate(t, x, jnp.asarray(y, u.dtype)) - v)
+                 for (x, y), (t, v, w) in zip(curves, data)]
+        return jnp.concatenate(parts), curves
+
 
 @partial(jax.jit, static_argnames=("objective", "mode"))
 def value_and_grad(objective: Objective, mode: str, u, base, data, start=None):
@@ -108,6 +119,68 @@ def value_and_grad(objective: Objective, mode: str, u, base, data, start=None):
     return value, dloss
 
 
+@partial(jax.jit, static_argnames=("objective",))
+def residuals_and_jacobian(objective: Objective, u, base, data, start=None):
+    """``(residuals, jacobian, curves)`` in the unconstrained space: the Jacobian
+    ``(n_residuals, n_fit)`` by forward mode, one ``jvp`` tangent per fitted parameter."""
+    f = lambda v: objective.residuals_and_curves(v, base, data, start)  # noqa: E731
+    basis = jnp.eye(u.shape[0], dtype=u.dtype)
+    jvp = lambda e: jax.jvp(f, (u,), (e,))  # noqa: E731
+    (r, curves), (dr, _) = jax.vmap(jvp, out_axes=(None, 0))(basis)
+    return r, dr.T, curves
+
+
+@dataclass(frozen=True)
+class LevenbergMarquardt:
+    """Levenberg-Marquardt steps for :func:`calibrate`: from the best iterate so far, with
+    residuals ``r`` and Jacobian ``J`` there, the step ``delta`` solves
+    ``(J^T J + lam diag(J^T J)) delta = -J^T r`` (Marquardt's scaling), its largest component
+    capped at ``max_step`` (unconstrained units: 0.5 is a factor e^0.5 = 1.65 of a
+    log-parametrised value). An iterate that lowers the loss becomes the best and divides
+    ``lam`` by ``decrease``; one that does not is dropped and multiplies it by ``increase``.
+    Every iterate costs one run with its tangents (forward mode).
+
+    Args:
+        lam: the starting damping [-] (> 0); increase, decrease: its factors (> 1);
+        max_step: the cap on a step's largest unconstrained component (> 0).
+    """
+
+    lam: float = 1e-2
+    increase: float = 4.0
+    decrease: float = 3.0
+    max_step: float = 0.5
+
+    def __post_init__(self):
+        for name, lo in (("lam", 0.0), ("increase", 1.0), ("decrease", 1.0), ("max_step", 0.0)):
+            value = getattr(self, name)
+            require(is_number(value) and value > lo, name, value, f"{name} > {lo:g}")
+
+    def init(self, u, n_residuals: int) -> dict:
+        """The state before the first iterate: no best yet (its loss infinite)."""
+        n = u.shape[0]
+        return {"u": jnp.asarray(u), "r": jnp.zeros(n_residuals, u.dtype),
+                "J": jnp.zeros((n_residuals, n), u.dtype), "loss": jnp.asarray(np.inf, u.dtype),
+                "lam": jnp.asarray(self.lam, u.dtype)}
+
+    def update(self, state: dict, u, r, J) -> tuple:
+        """``(next iterate, new state)`` after the iterate ``u`` with residuals ``r`` and
+        Jacobian ``J``."""
+        loss = float(jnp.sum(r * r))
+        if loss < float(state["loss"]):
+            state = {"u": u, "r": r, "J": J, "loss": jnp.asarray(loss, u.dtype),
+                     "lam": state["lam"] / self.decrease}
+        else:
+            state = dict(state, lam=state["lam"] * self.increase)
+        Jb, rb = np.asarray(state["J"], float), np.asarray(state["r"], float)
+        H, g = Jb.T @ Jb, Jb.T @ rb
+        scale = np.diag(H) + 1e-12 * max(float(np.max(np.diag(H), initial=0.0)), 1e-300)
+        delta = -np.linalg.solve(H + float(state["lam"]) * np.diag(scale), g)
+        big = float(np.max(np.abs(delta), initial=0.0))
+        if big > self.max_step:
+            delta *= self.max_step / big
+        return jnp.asarray(np.asarray(state["u"], float) + delta, u.dtype), state
+
+
 _setup = jax.jit(setup, static_argnums=0)
 
 
@@ -116,7 +189,7 @@ class FitResult:
     """What :func:`calibrate` found.
 
     Attributes:
-        params: the fitted Params (the last iterate).
+        params: the fitted Params (the last iterate; with :class:`LevenbergMarquardt` the best).
         loss: the loss at every iterate, ``(iterations + 1,)`` (the last at ``params``).
         history: fitted parameter -> its value at every iterate, ``(iterations + 1,)``.
         curves: per target, ``(x, y)`` of the simulated curve at ``params`` (x: save times [s]).
@@ -179,7 +252,7 @@ def _targets(targets) -> tuple[Target, ...]:
     return targets
 
 
-def _fingerprint(objective: Objective, params0: Params, targets, start=None) -> str:
+def _fingerprint(objective: Objective, params0: Params, targets, start=None, steps_by=None) -> str:
     scene = json.dumps(dataclasses.asdict(objective.scene), default=str, sort_keys=True)
     digest = None
     if start is not None:
@@ -197,6 +270,7 @@ def _fingerprint(objective: Objective, params0: Params, targets, start=None) -> 
             "targets": [tg.to_dict() for tg in targets],
             "t_end": objective.t_end,
             "save_every": objective.save_every,
+            **({} if steps_by is None else {"optimizer": dataclasses.asdict(steps_by)}),
         },
         sort_keys=True,
     )
@@ -241,7 +315,8 @@ def calibrate(
         targets: a :class:`Target` or a sequence of them.
         fit: names of the Params fields to fit.
         optimizer: an optax GradientTransformation on the unconstrained parameters (default:
-            Adam, step 0.05, about 5 % of a log-parametrised value per step).
+            Adam, step 0.05, about 5 % of a log-parametrised value per step), or a
+            :class:`LevenbergMarquardt` (forward mode; ``params`` is then the best iterate).
         steps: total number of optimiser steps (a resumed calibration counts its earlier ones).
         bounds: name -> ``(lo, hi)`` (either may be None) overriding
             :data:`jaxgran.fit.bounds.DEFAULT_BOUNDS` (log for positive parameters, sigmoid for
@@ -269,7 +344,10 @@ def calibrate(
         require(name in fields, "fit", name, f"Params fields from {sorted(fields)}")
     require(len(set(fit)) == len(fit) >= 1, "fit", fit, "at least one field, each once")
     require(isinstance(steps, int) and steps >= 0, "steps", steps, "an integer >= 0")
-    mode = resolve_mode(mode, len(fit))
+    lm = isinstance(optimizer, LevenbergMarquardt)
+    require(not lm or mode in ("auto", "forward"), "mode", mode,
+            "'auto' or 'forward' with LevenbergMarquardt (its Jacobian is forward mode)")
+    mode = "forward" if lm else resolve_mode(mode, len(fit))
     t_end, save_every = time_plan(targets, t_end, save_every)
     plan(scene, t_end, save_every)
     objective = Objective(
@@ -298,14 +376,14 @@ def calibrate(
     )
     optimizer = optimizer or default_optimizer()
     u = jnp.asarray(objective.unconstrained(params0), dtype)
-    opt_state = optimizer.init(u)
+    opt_state = optimizer.init(u, sum(len(tg.t) for tg in targets)) if lm else optimizer.init(u)
 
     def physical(row):
         return [float(b.to_param(v)) for b, v in zip(objective.bounds, row)]
 
     us, losses = [np.asarray(u).tolist()], []
     ps = [physical(us[0])]
-    key = _fingerprint(objective, params0, targets, initial_state)
+    key = _fingerprint(objective, params0, targets, initial_state, optimizer if lm else None)
     if history is not None and (record := fit_history.load(history)) is not None:
         if record["fingerprint"] != key:
             raise JaxgranError(
@@ -317,13 +395,20 @@ def calibrate(
         opt_state = fit_history.decode_tree(record["opt_state"], opt_state)
     for i in range(len(losses), steps):
         _check_substeps(objective, objective.params(u, params0), i)
-        (loss, _), grad = value_and_grad(objective, mode, u, params0, data, initial_state)
+        if lm:
+            r, J, _ = residuals_and_jacobian(objective, u, params0, data, initial_state)
+            loss, grad = jnp.sum(r * r), 2.0 * J.T @ r
+        else:
+            (loss, _), grad = value_and_grad(objective, mode, u, params0, data, initial_state)
         if not (np.isfinite(float(loss)) and np.all(np.isfinite(np.asarray(grad)))):
             raise JaxgranError(
                 f"calibration iteration {i}: non-finite loss or gradient at {dict(zip(fit, ps[-1]))}"
             )
-        updates, opt_state = optimizer.update(grad, opt_state, u)
-        u = optax.apply_updates(u, updates)
+        if lm:
+            u, opt_state = optimizer.update(opt_state, u, r, J)
+        else:
+            updates, opt_state = optimizer.update(grad, opt_state, u)
+            u = optax.apply_updates(u, updates)
         losses.append(float(loss))
         us.append(np.asarray(u).tolist())
         ps.append(physical(us[-1]))
@@ -345,6 +430,9 @@ def calibrate(
                 f"[calibrate] step {i + 1}/{steps} loss {float(loss):.6g} {dict(zip(fit, ps[-1]))}\n"
             )
 
+    if lm and losses:  # the best iterate, not the last proposal
+        u = jnp.asarray(opt_state["u"], dtype)
+        ps = ps[:-1] + [physical(np.asarray(u).tolist())]
     _check_substeps(objective, objective.params(u, params0), len(losses))
     (final_loss, curves), _ = value_and_grad(objective, mode, u, params0, data, initial_state)
     rows = np.array(ps, float).reshape(len(ps), len(fit))
@@ -363,10 +451,12 @@ def calibrate(
 
 __all__ = [
     "FitResult",
+    "LevenbergMarquardt",
     "Objective",
     "Target",
     "calibrate",
     "default_optimizer",
+    "residuals_and_jacobian",
     "resolve_mode",
     "time_plan",
     "value_and_grad",
