@@ -175,9 +175,11 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
             "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
 
 
-def dem_velocity_error(scene, vel_nodes, evf):
-    """RMS difference [m/s] of the cell velocity against the DEM's 2.5 mm field, at DEM cells
-    with solid fraction > 0.3 inside our bed (evf > 1/2), and the DEM field itself."""
+def dem_velocity_error(scene, vel_nodes, evf, nodal_m):
+    """RMS difference [m/s] of our mean velocity against the DEM's 2.5 mm field, at DEM cells
+    with solid fraction > 0.3 inside our bed (evf > 1/2 at the cell centre), and the DEM field
+    itself. Ours is the mass-weighted mean over each DEM cell (``bed.cell_mean_velocity`` of
+    ``time_mean_flow``'s ``vel_nodes`` and ``nodal_m``), as the DEM averages its particles."""
     path = shared_dir() / "dem" / "drum40" / "drum40_flow.npz"
     if not path.is_file():
         log(f"note: {path} not found; no velocity comparison")
@@ -185,11 +187,11 @@ def dem_velocity_error(scene, vel_nodes, evf):
     d = np.load(path)
     X, Y = np.meshgrid(d["x_centres"], d["y_centres"], indexing="ij")
     pts = np.stack([X.ravel(), Y.ravel()], -1)
-    v = bed.cell_velocity(vel_nodes)
-    ours = np.stack([bed._bilinear(v[..., a], scene.grid, pts) for a in (0, 1)], -1).reshape(X.shape + (2,))
+    h = float(d["x_edges"][1] - d["x_edges"][0])
+    ours = bed.cell_mean_velocity(vel_nodes, nodal_m, scene.grid, pts, h).reshape(X.shape + (2,))
     full = bed._bilinear(evf, scene.grid, pts).reshape(X.shape) > 0.5
     dem = np.stack([d["vx_mean"], d["vy_mean"]], -1)
-    ok = full & (d["solid_fraction"] > 0.3) & np.isfinite(dem).all(-1)
+    ok = full & (d["solid_fraction"] > 0.3) & np.isfinite(dem).all(-1) & np.isfinite(ours).all(-1)
     rms = float(np.sqrt(np.mean(np.sum((ours[ok] - dem[ok]) ** 2, -1))))
     scale = float(np.sqrt(np.mean(np.sum(dem[ok] ** 2, -1))))
     return {"rms_m_s": rms, "dem_rms_speed_m_s": scale, "cells": int(ok.sum())}, (X, Y, ours, dem, ok)
@@ -223,7 +225,7 @@ def main():
         result["angle"][f"{rpm:g}"] = {"mean_deg": mean, "std_deg": std}
         if rpm == 15.0:
             fm = flow_measures(scene, traj, 4.0)
-            cmp, fields = dem_velocity_error(scene, fm["vel"], fm["evf"])
+            cmp, fields = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])
             result["rpm15"] = {"layer_thickness_m": fm["layer_m"], "u_surface_max_m_s": fm["u_top_m_s"],
                                "profile": {"depth_m": fm["depth_m"], "u_down_m_s": fm["u_down_m_s"],
                                            "fill": fm["fill"]},

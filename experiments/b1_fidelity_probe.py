@@ -79,7 +79,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
     wall = time.perf_counter() - t0
     fm = flow_measures(scene, traj, period)
     m = np.asarray(traj.mechanics.m)
-    err, _ = dem_velocity_error(scene, fm["vel"], fm["evf"])
+    err, _ = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,

@@ -14,13 +14,17 @@ revolution and is compared over its last half revolution with (1) the DEM's dyna
 29.0 deg, fitted over the DEM's x range, and (2) the DEM's time-averaged downslope velocity
 profile along the normal to its surface line through the axis (``drum40_flow.npz``, depths
 0.5-28.5 mm), sampled at the same points in the mean nodal velocity (weight: 1 cm/s counts as
-1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``:
-Gauss-Newton with the forward-mode Jacobian, in log space). Then the fitted material is run
+1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``),
+I_0 in log space, mu_s as a sigmoid onto (0, mu_2), with the Jacobian from central
+differences of 0.02 in those variables: forward-mode tangents through the ~5e4 flow steps of a
+revolution grow about tenfold every half second although the flow is steady (the first
+attempt's Jacobian reached 1e5 deg per unit log I_0), so they do not describe the response
+of the steady means to a finite change; differences of the steady means do. Then the fitted material is run
 from rest for 2 revolutions and measured as b1_convergence measures every row (angle, layer,
 top speed, bed rotation ratio, RMS velocity difference), next to the DEM's and the start's.
 
 Run:  python experiments/b1c_calibrate_mu_i.py [--quick] [--out DIR]
---quick: dx 5 mm, 2 iterations (~5 min). Full: 8 iterations, ~40 min on two cores.
+--quick: dx 5 mm, 2 iterations (~5 min). Full: 7 iterations, ~40 min on two cores.
 Writes DIR/b1c/result.json, calibrated.json (the fitted material, for c1d_tracer_fit.py
 --material-file), fields.png (our and the DEM's velocity fields) and profile.png; prints the
 table and, last, one JSON line.
@@ -88,7 +92,7 @@ def register(window):
 def main():
     exp = start(__file__, __doc__)
     dx = 5e-3 if exp.quick else 2e-3
-    steps = 2 if exp.quick else 8
+    steps = 2 if exp.quick else 7
     dt = 0.9 * float(stable_dt(E, START.nu, START.rho, dx, 0.5))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), dt=dt, precision=PRECISION,
                            material="mu_i")
@@ -101,7 +105,8 @@ def main():
     tgs = [jg.Target("drum40_angle", tuple(t_angle), (DEM_ANGLE,) * len(t_angle)),
            jg.Target("drum40_profile", tuple(depth), tuple(u_dem), weight=PROFILE_WEIGHT)]
     fit = jg.calibrate(scene, START, tgs, fit=FIT, steps=steps, t_end=run_t, save_every=save,
-                       optimizer=LevenbergMarquardt(), mode="forward", progress=True,
+                       optimizer=LevenbergMarquardt(difference_step=0.02), progress=True,
+                       bounds={"mu_s": (0.0, START.mu_2)},
                        initial_state=spin.final, history=exp.path("history.json"))
     fit_s = time.perf_counter() - clock
     log(f"[b1c] fitted {dict((n, float(getattr(fit.params, n))) for n in FIT)} in {fit_s:.0f} s")
@@ -110,7 +115,7 @@ def main():
         r, fm = run(dx, E, 2.0, START.phi, WALL_MU, material="mu_i",
                     material_params={n: float(getattr(p, n)) for n in FIT})
         rows[label] = r
-        fields[label] = dem_velocity_error(scene, fm["vel"], fm["evf"])[1]
+        fields[label] = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])[1]
     dem = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
     print(f"{'':>20} {'angle':>6} {'layer[mm]':>9} {'u_top':>6} {'bed_ratio':>9} {'v_rms/DEM':>9}")
     for label, r in rows.items():

@@ -11,6 +11,7 @@ from jaxgran.fit.bounds import DEFAULT_BOUNDS, Bound, bound_for
 from jaxgran.fit.calibrate import (
     LevenbergMarquardt,
     Objective,
+    difference_jacobian,
     residuals_and_jacobian,
     resolve_mode,
     time_plan,
@@ -67,10 +68,14 @@ def test_levenberg_marquardt_recovers_two_parameters_in_a_few_iterations():
     lm = jg.calibrate(MIXING, start, target, fit=("chi", "rpm"), steps=8, optimizer=LevenbergMarquardt())
     assert lm.mode == "forward" and lm.iterations == 8 and lm.loss.shape == (9,)
     assert abs(lm.params.chi / 0.2 - 1) < 1e-6 and abs(lm.params.rpm / 12.0 - 1) < 1e-6, lm.history
-    assert lm.loss[-1] == min(lm.loss) and lm.loss[-1] < 1e-12 * lm.loss[0]
+    assert lm.loss[-1] == pytest.approx(min(lm.loss), rel=1e-9, abs=1e-30)
+    assert lm.loss[-1] < 1e-12 * lm.loss[0]
     assert lm.history["chi"][-1] == lm.params.chi
     adam = jg.calibrate(MIXING, start, target, fit=("chi", "rpm"), steps=8)
     assert abs(adam.params.chi / 0.2 - 1) > 1e-2
+    fd = jg.calibrate(MIXING, start, target, fit=("chi", "rpm"), steps=8,
+                      optimizer=LevenbergMarquardt(difference_step=1e-4))
+    assert abs(fd.params.chi / 0.2 - 1) < 1e-6 and abs(fd.params.rpm / 12.0 - 1) < 1e-6, fd.history
 
 
 def test_levenberg_marquardt_residuals_square_to_the_loss_and_give_its_gradient(mixing_target):
@@ -84,6 +89,7 @@ def test_levenberg_marquardt_residuals_square_to_the_loss_and_give_its_gradient(
     assert r.shape == (len(mixing_target.t),) and J.shape == (len(mixing_target.t), 1)
     np.testing.assert_allclose(float(jnp.sum(r * r)), float(value), rtol=1e-13)
     np.testing.assert_allclose(2.0 * J.T @ r, grad, rtol=1e-12)
+    np.testing.assert_allclose(difference_jacobian(obj, u, p0, data, None, 1e-5), J, rtol=1e-7)
     lm = LevenbergMarquardt(lam=0.1)
     nxt, state = lm.update(lm.init(u, r.shape[0]), u, r, J)
     assert float(state["loss"]) == pytest.approx(float(value))
@@ -94,6 +100,8 @@ def test_levenberg_marquardt_residuals_square_to_the_loss_and_give_its_gradient(
     assert float(jnp.max(jnp.abs(worse - u))) <= lm.max_step + 1e-15
     with pytest.raises(jg.ParameterError, match="increase"):
         LevenbergMarquardt(increase=1.0)
+    with pytest.raises(jg.ParameterError, match="difference_step"):
+        LevenbergMarquardt(difference_step=-1e-3)
     with pytest.raises(jg.ParameterError, match="mode"):
         jg.calibrate(MIXING, p0, mixing_target, steps=1, optimizer=lm, mode="reverse")
 

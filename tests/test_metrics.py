@@ -134,6 +134,29 @@ def test_normal_profile_finds_the_half_fill_surface_and_bins_a_linear_profile_ex
     np.testing.assert_allclose(u2, 0.2 - 10.0 * (d2 - shift), atol=1e-9)
 
 
+def test_cell_mean_velocity_is_the_mass_weighted_mean_of_each_square():
+    """A linear velocity field under uniform mass averages over a square to its centre value
+    (bilinear interpolation is exact, the sub-points symmetric); a uniform velocity with empty
+    nodes reads that velocity wherever the square holds any mass (the unweighted cell average
+    reads less at the surface); a square without material reads NaN."""
+    from jaxgran.analysis import bed as bedm
+
+    grid = Grid((20, 20), 1e-3, (-0.01, -0.01))
+    x, y = (np.asarray(c) for c in grid.nodes())
+    vel = np.stack([0.1 + 3.0 * x - 2.0 * y, -0.05 + 1.5 * y], -1)
+    centres = np.array([[0.0, 0.0], [-3.3e-3, 2.1e-3], [4.0e-3, -5.5e-3]])
+    got = bedm.cell_mean_velocity(vel, np.ones(x.shape), grid, centres, 2.5e-3)
+    want = np.stack([0.1 + 3.0 * centres[:, 0] - 2.0 * centres[:, 1], -0.05 + 1.5 * centres[:, 1]], -1)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    m = (y <= 0.0).astype(float)  # material below y = 0 only; the nodes above are empty
+    uniform = np.broadcast_to([0.2, -0.1], x.shape + (2,)) * m[..., None]
+    got = bedm.cell_mean_velocity(uniform, m, grid, np.array([[0.0, -0.2e-3], [0.0, 5e-3]]), 2.5e-3)
+    np.testing.assert_allclose(got[0], [0.2, -0.1], atol=1e-12)
+    assert np.isnan(got[1]).all()
+    cell = bedm.cell_velocity(uniform)  # the unweighted cell average, for contrast
+    assert cell[10, 9, 0] == pytest.approx(0.2) and cell[10, 10, 0] == pytest.approx(0.1)
+
+
 def test_layer_and_top_speed_skip_thin_bins_and_interpolate_the_sign_change():
     from jaxgran.analysis import bed as bedm
 

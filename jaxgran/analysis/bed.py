@@ -114,13 +114,34 @@ def normal_profile(vel_w, nodal_m, evf, grid: Grid, slope: float, center=(0.0, 0
     zb = z_surf - (centres[:, None] + sub[None])
     pts = (np.asarray(center)[None, None, None] + s[None, None, :, None] * t
            + zb[:, :, None, None] * n_up).reshape(-1, 2)
-    fields = np.concatenate([np.asarray(nodal_m)[..., None], np.asarray(nodal_m)[..., None] * vel_w], -1)
-    mp = np.asarray(nodal_velocity_at(jnp.asarray(fields), grid, jnp.asarray(pts, fields.dtype)))
-    mp = mp.reshape(len(centres), -1, 3).sum(1)
+    mass, mom = _mass_and_momentum(vel_w, nodal_m, grid, pts, len(centres))
     fill_b = _bilinear(evf, grid, pts).reshape(len(centres), -1).mean(1)
-    mass, mom = mp[:, 0], mp[:, 1:] @ down
-    u = np.where(mass > 0, mom / np.where(mass > 0, mass, 1.0), np.nan)
+    u = np.where(mass > 0, (mom @ down) / np.where(mass > 0, mass, 1.0), np.nan)
     return centres, u, fill_b
+
+
+def cell_mean_velocity(vel_w, nodal_m, grid: Grid, centres, h: float, n_sub: int = 4) -> np.ndarray:
+    """Mass-weighted mean velocity [m/s] of the material in squares of side ``h`` [m] centred at
+    ``centres (n, 2)`` [m], as a particle code's mean per cell: ``int m v / int m`` over
+    ``n_sub^2`` points per square, mass and momentum bilinear in the nodes (inputs are
+    :func:`time_mean_flow`'s). ``(n, 2)``; NaN for a square without material. Averaging the
+    nodal velocities unweighted would count empty nodes above the surface as at rest."""
+    c = np.asarray(centres, float)
+    sub = ((np.arange(n_sub) + 0.5) / n_sub - 0.5) * h
+    offsets = np.stack(np.meshgrid(sub, sub, indexing="ij"), -1).reshape(-1, 2)
+    pts = (c[:, None, :] + offsets[None]).reshape(-1, 2)
+    mass, mom = _mass_and_momentum(vel_w, nodal_m, grid, pts, len(c))
+    return np.where(mass[:, None] > 0, mom / np.where(mass > 0, mass, 1.0)[:, None], np.nan)
+
+
+def _mass_and_momentum(vel_w, nodal_m, grid: Grid, pts, n_groups: int):
+    """Sums over consecutive equal groups of ``pts`` of the nodal mass and momentum, bilinear
+    in the nodes: ``(mass (n_groups,), momentum (n_groups, 2))``."""
+    m = np.asarray(nodal_m)[..., None]
+    fields = np.concatenate([m, m * np.asarray(vel_w)], -1)
+    mp = np.asarray(nodal_velocity_at(jnp.asarray(fields), grid, jnp.asarray(pts, fields.dtype)))
+    mp = mp.reshape(n_groups, -1, 3).sum(1)
+    return mp[:, 0], mp[:, 1:]
 
 
 def layer_and_top_speed(depth, u_down, fill, min_fill: float) -> tuple[float, float]:

@@ -130,6 +130,24 @@ def residuals_and_jacobian(objective: Objective, u, base, data, start=None):
     return r, dr.T, curves
 
 
+@partial(jax.jit, static_argnames=("objective",))
+def residuals_and_curves(objective: Objective, u, base, data, start=None):
+    """``(residuals, curves)`` of one run (no derivatives)."""
+    return objective.residuals_and_curves(u, base, data, start)
+
+
+def difference_jacobian(objective: Objective, u, base, data, start, step: float):
+    """The residuals' Jacobian by central differences of ``step`` in each unconstrained
+    parameter (``2 n_fit`` runs)."""
+    cols = []
+    for k in range(u.shape[0]):
+        e = jnp.zeros_like(u).at[k].set(step)
+        hi = residuals_and_curves(objective, u + e, base, data, start)[0]
+        lo = residuals_and_curves(objective, u - e, base, data, start)[0]
+        cols.append((hi - lo) / (2.0 * step))
+    return jnp.stack(cols, -1)
+
+
 @dataclass(frozen=True)
 class LevenbergMarquardt:
     """Levenberg-Marquardt steps for :func:`calibrate`: from the best iterate so far, with
@@ -138,22 +156,32 @@ class LevenbergMarquardt:
     capped at ``max_step`` (unconstrained units: 0.5 is a factor e^0.5 = 1.65 of a
     log-parametrised value). An iterate that lowers the loss becomes the best and divides
     ``lam`` by ``decrease``; one that does not is dropped and multiplies it by ``increase``.
-    Every iterate costs one run with its tangents (forward mode).
+
+    The Jacobian: forward mode (``difference_step=None``; every iterate one run with its
+    tangents), or central differences of ``difference_step`` in the unconstrained space, taken
+    only at an iterate that becomes the best (``2 n_fit`` more runs; a dropped iterate costs
+    one run). Differences are for losses whose exact derivative does not describe their
+    response to a finite change: long explicit flow runs, whose tangents grow exponentially
+    even where the flow itself is steady (docs/theory.md, Calibration).
 
     Args:
         lam: the starting damping [-] (> 0); increase, decrease: its factors (> 1);
-        max_step: the cap on a step's largest unconstrained component (> 0).
+        max_step: the cap on a step's largest unconstrained component (> 0);
+        difference_step: None, or the central-difference step (> 0, unconstrained units).
     """
 
     lam: float = 1e-2
     increase: float = 4.0
     decrease: float = 3.0
     max_step: float = 0.5
+    difference_step: float | None = None
 
     def __post_init__(self):
         for name, lo in (("lam", 0.0), ("increase", 1.0), ("decrease", 1.0), ("max_step", 0.0)):
             value = getattr(self, name)
             require(is_number(value) and value > lo, name, value, f"{name} > {lo:g}")
+        h = self.difference_step
+        require(h is None or (is_number(h) and h > 0), "difference_step", h, "None or > 0")
 
     def init(self, u, n_residuals: int) -> dict:
         """The state before the first iterate: no best yet (its loss infinite)."""
@@ -162,9 +190,13 @@ class LevenbergMarquardt:
                 "J": jnp.zeros((n_residuals, n), u.dtype), "loss": jnp.asarray(np.inf, u.dtype),
                 "lam": jnp.asarray(self.lam, u.dtype)}
 
+    def improves(self, state: dict, r) -> bool:
+        """Whether residuals ``r`` lower the best loss of ``state``."""
+        return float(jnp.sum(r * r)) < float(state["loss"])
+
     def update(self, state: dict, u, r, J) -> tuple:
         """``(next iterate, new state)`` after the iterate ``u`` with residuals ``r`` and
-        Jacobian ``J``."""
+        Jacobian ``J`` (needed only where ``u`` improves on the best)."""
         loss = float(jnp.sum(r * r))
         if loss < float(state["loss"]):
             state = {"u": u, "r": r, "J": J, "loss": jnp.asarray(loss, u.dtype),
@@ -395,9 +427,14 @@ def calibrate(
         opt_state = fit_history.decode_tree(record["opt_state"], opt_state)
     for i in range(len(losses), steps):
         _check_substeps(objective, objective.params(u, params0), i)
-        if lm:
+        if lm and optimizer.difference_step is None:
             r, J, _ = residuals_and_jacobian(objective, u, params0, data, initial_state)
             loss, grad = jnp.sum(r * r), 2.0 * J.T @ r
+        elif lm:
+            r = residuals_and_curves(objective, u, params0, data, initial_state)[0]
+            J = (difference_jacobian(objective, u, params0, data, initial_state, optimizer.difference_step)
+                 if optimizer.improves(opt_state, r) else None)
+            loss, grad = jnp.sum(r * r), (2.0 * J.T @ r if J is not None else jnp.zeros_like(u))
         else:
             (loss, _), grad = value_and_grad(objective, mode, u, params0, data, initial_state)
         if not (np.isfinite(float(loss)) and np.all(np.isfinite(np.asarray(grad)))):
@@ -434,7 +471,11 @@ def calibrate(
         u = jnp.asarray(opt_state["u"], dtype)
         ps = ps[:-1] + [physical(np.asarray(u).tolist())]
     _check_substeps(objective, objective.params(u, params0), len(losses))
-    (final_loss, curves), _ = value_and_grad(objective, mode, u, params0, data, initial_state)
+    if lm:  # no derivatives needed
+        r, curves = residuals_and_curves(objective, u, params0, data, initial_state)
+        final_loss = jnp.sum(r * r)
+    else:
+        (final_loss, curves), _ = value_and_grad(objective, mode, u, params0, data, initial_state)
     rows = np.array(ps, float).reshape(len(ps), len(fit))
     fitted = params0.replace(**{n: float(v) for n, v in zip(fit, rows[-1])})
     return FitResult(
@@ -456,6 +497,8 @@ __all__ = [
     "Target",
     "calibrate",
     "default_optimizer",
+    "difference_jacobian",
+    "residuals_and_curves",
     "residuals_and_jacobian",
     "resolve_mode",
     "time_plan",
