@@ -13,8 +13,8 @@ calibration run continues from that state (``jg.calibrate(initial_state=...)``) 
 revolution and is compared over its last half revolution with (1) the DEM's dynamic angle,
 29.0 deg, fitted over the DEM's x range, and (2) the DEM's time-averaged downslope velocity
 profile along the normal to its surface line through the axis (``drum40_flow.npz``, depths
-0.5-28.5 mm), sampled at the same points in the mean nodal velocity (weight: 1 cm/s counts as
-1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``),
+0.5-28.5 mm), sampled at the same points in the mass-weighted mean nodal velocity (weight: 1
+cm/s counts as 1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``),
 I_0 in log space, mu_s as a sigmoid onto (0, mu_2), with the Jacobian from central
 differences of 0.02 in those variables: forward-mode tangents through the ~5e4 flow steps of a
 revolution grow about tenfold every half second although the flow is steady (the first
@@ -24,7 +24,7 @@ from rest for 2 revolutions and measured as b1_convergence measures every row (a
 top speed, bed rotation ratio, RMS velocity difference), next to the DEM's and the start's.
 
 Run:  python experiments/b1c_calibrate_mu_i.py [--quick] [--out DIR]
---quick: dx 5 mm, 2 iterations (~5 min). Full: 7 iterations, ~40 min on two cores.
+--quick: dx 5 mm, 2 iterations (~5 min). Full: 10 iterations, ~45 min on two cores.
 Writes DIR/b1c/result.json, calibrated.json (the fitted material, for c1d_tracer_fit.py
 --material-file), fields.png (our and the DEM's velocity fields) and profile.png; prints the
 table and, last, one JSON line.
@@ -36,6 +36,7 @@ import json
 import math
 import time
 
+import jax.numpy as jnp
 import numpy as np
 from b1_drum import X_RANGE, dem_velocity_error
 from b1_fidelity_probe import run
@@ -80,7 +81,11 @@ def register(window):
 
     def profile(traj, save_times):
         sel = np.nonzero(save_times >= save_times[-1] - window - 1e-9)[0]
-        vel = traj.mechanics.vel[sel].mean(0)
+        m = jnp.pad(traj.mechanics.m[sel], ((0, 0), (1, 1), (1, 1)))
+        nodal = 0.25 * (m[:, :-1, :-1] + m[:, 1:, :-1] + m[:, :-1, 1:] + m[:, 1:, 1:])
+        total = nodal.sum(0)
+        # mass-weighted, as bed.time_mean_flow: an empty node does not count as at rest
+        vel = (nodal[..., None] * traj.mechanics.vel[sel]).sum(0) / jnp.maximum(total, 1e-12)[..., None]
         v = nodal_velocity_at(vel, traj.scene.grid, np.asarray(pts, vel.dtype))
         return depth, v @ np.asarray(down, vel.dtype)
 
@@ -92,7 +97,7 @@ def register(window):
 def main():
     exp = start(__file__, __doc__)
     dx = 5e-3 if exp.quick else 2e-3
-    steps = 2 if exp.quick else 7
+    steps = 2 if exp.quick else 10
     dt = 0.9 * float(stable_dt(E, START.nu, START.rho, dx, 0.5))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), dt=dt, precision=PRECISION,
                            material="mu_i")

@@ -97,7 +97,8 @@ def test_levenberg_marquardt_residuals_square_to_the_loss_and_give_its_gradient(
     worse, state2 = lm.update(state, nxt, 2.0 * r, J)
     np.testing.assert_array_equal(state2["u"], u)
     assert float(state2["lam"]) == pytest.approx(0.4 / 3)
-    assert float(jnp.max(jnp.abs(worse - u))) <= lm.max_step + 1e-15
+    assert float(state2["cap"]) == 0.5 * lm.max_step  # the next step is at most half as long
+    assert float(jnp.max(jnp.abs(worse - u))) <= 0.5 * lm.max_step + 1e-15
     with pytest.raises(jg.ParameterError, match="increase"):
         LevenbergMarquardt(increase=1.0)
     with pytest.raises(jg.ParameterError, match="difference_step"):

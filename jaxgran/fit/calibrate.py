@@ -153,9 +153,11 @@ class LevenbergMarquardt:
     """Levenberg-Marquardt steps for :func:`calibrate`: from the best iterate so far, with
     residuals ``r`` and Jacobian ``J`` there, the step ``delta`` solves
     ``(J^T J + lam diag(J^T J)) delta = -J^T r`` (Marquardt's scaling), its largest component
-    capped at ``max_step`` (unconstrained units: 0.5 is a factor e^0.5 = 1.65 of a
-    log-parametrised value). An iterate that lowers the loss becomes the best and divides
-    ``lam`` by ``decrease``; one that does not is dropped and multiplies it by ``increase``.
+    capped (unconstrained units: 0.5 is a factor e^0.5 = 1.65 of a log-parametrised value).
+    An iterate that lowers the loss becomes the best, divides ``lam`` by ``decrease`` and
+    doubles the cap (up to ``max_step``); one that does not is dropped, multiplies ``lam`` by
+    ``increase`` and halves the cap, so that a failed step is followed by a shorter one even
+    where the cap, not the damping, set its length.
 
     The Jacobian: forward mode (``difference_step=None``; every iterate one run with its
     tangents), or central differences of ``difference_step`` in the unconstrained space, taken
@@ -166,7 +168,7 @@ class LevenbergMarquardt:
 
     Args:
         lam: the starting damping [-] (> 0); increase, decrease: its factors (> 1);
-        max_step: the cap on a step's largest unconstrained component (> 0);
+        max_step: the largest cap on a step's largest unconstrained component (> 0);
         difference_step: None, or the central-difference step (> 0, unconstrained units).
     """
 
@@ -188,7 +190,7 @@ class LevenbergMarquardt:
         n = u.shape[0]
         return {"u": jnp.asarray(u), "r": jnp.zeros(n_residuals, u.dtype),
                 "J": jnp.zeros((n_residuals, n), u.dtype), "loss": jnp.asarray(np.inf, u.dtype),
-                "lam": jnp.asarray(self.lam, u.dtype)}
+                "lam": jnp.asarray(self.lam, u.dtype), "cap": jnp.asarray(self.max_step, u.dtype)}
 
     def improves(self, state: dict, r) -> bool:
         """Whether residuals ``r`` lower the best loss of ``state``."""
@@ -200,16 +202,17 @@ class LevenbergMarquardt:
         loss = float(jnp.sum(r * r))
         if loss < float(state["loss"]):
             state = {"u": u, "r": r, "J": J, "loss": jnp.asarray(loss, u.dtype),
-                     "lam": state["lam"] / self.decrease}
+                     "lam": state["lam"] / self.decrease,
+                     "cap": jnp.minimum(2.0 * state["cap"], self.max_step)}
         else:
-            state = dict(state, lam=state["lam"] * self.increase)
+            state = dict(state, lam=state["lam"] * self.increase, cap=0.5 * state["cap"])
         Jb, rb = np.asarray(state["J"], float), np.asarray(state["r"], float)
         H, g = Jb.T @ Jb, Jb.T @ rb
         scale = np.diag(H) + 1e-12 * max(float(np.max(np.diag(H), initial=0.0)), 1e-300)
         delta = -np.linalg.solve(H + float(state["lam"]) * np.diag(scale), g)
-        big = float(np.max(np.abs(delta), initial=0.0))
-        if big > self.max_step:
-            delta *= self.max_step / big
+        big, cap = float(np.max(np.abs(delta), initial=0.0)), float(state["cap"])
+        if big > cap:
+            delta *= cap / big
         return jnp.asarray(np.asarray(state["u"], float) + delta, u.dtype), state
 
 
