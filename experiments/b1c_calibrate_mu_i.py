@@ -1,4 +1,4 @@
-"""B1c: the mu(I) material calibrated against drum40 by gradients (issue 11), at the converged
+"""B1c: the mu(I) material calibrated against drum40's flow (issue 11), at the converged
 numerical settings of b1_convergence.py.
 
 Numerical settings (fixed, not fitted): dx = 2 mm (= d_p; the angle moves 0.2 deg from 2 to
@@ -10,24 +10,26 @@ mu_s and I_0 of mu(I) (mu_2 kept at Jop et al.'s 0.643), from Jop et al.'s glass
 
 Procedure: the drum spins up from rest for 1.5 revolutions with the starting parameters; every
 calibration run continues from that state (``jg.calibrate(initial_state=...)``) for one
-revolution and is compared over its last half revolution with (1) the DEM's dynamic angle,
-29.0 deg, fitted over the DEM's x range, and (2) the DEM's time-averaged downslope velocity
-profile along the normal to its surface line through the axis (``drum40_flow.npz``, depths
-0.5-28.5 mm), sampled at the same points in the mass-weighted mean nodal velocity (weight: 1
-cm/s counts as 1 deg). Levenberg-Marquardt steps on the residuals (``jg.fit.calibrate.LevenbergMarquardt``),
-I_0 in log space, mu_s as a sigmoid onto (0, mu_2), with the Jacobian from central
-differences of 0.02 in those variables: forward-mode tangents through the ~5e4 flow steps of a
-revolution grow about tenfold every half second although the flow is steady (the first
-attempt's Jacobian reached 1e5 deg per unit log I_0), so they do not describe the response
-of the steady means to a finite change; differences of the steady means do. Then the fitted material is run
-from rest for 2 revolutions and measured as b1_convergence measures every row (angle, layer,
-top speed, bed rotation ratio, RMS velocity difference), next to the DEM's and the start's.
+revolution and is measured over its last half revolution as b1_convergence measures its rows
+(``b1_drum.flow_measures``: DEM README definitions): the dynamic angle at every save, and the
+flowing-layer thickness and top downslope speed of the mean flow (a host callback into the
+NumPy post-processing). The loss is the sum of the squared errors against the DEM's 29.0 deg,
+9.87 mm and 0.185 m/s, each in units of issue 11's tolerance (1 deg, 15 %, 20 %).
+Levenberg-Marquardt steps on those residuals (``jg.fit.calibrate.LevenbergMarquardt``), I_0 in
+log space, mu_s as a sigmoid onto (0, mu_2), the Jacobian from central differences of 0.02
+in those variables: forward-mode tangents through the ~5e4 flow steps of a revolution grow
+exponentially although the flow is steady (g3_tangent_growth.py), so they do not describe
+the response of the steady means to a finite change; differences of the steady means do.
+Then the fitted material is run from rest for 2 revolutions and measured as every
+b1_convergence row (angle, layer, top speed, bed rotation ratio, RMS velocity difference),
+next to the DEM's and the start's.
 
 Run:  python experiments/b1c_calibrate_mu_i.py [--quick] [--out DIR]
 --quick: dx 5 mm, 2 iterations (~5 min). Full: 10 iterations, ~45 min on two cores.
-Writes DIR/b1c/result.json, calibrated.json (the fitted material, for c1d_tracer_fit.py
---material-file), fields.png (our and the DEM's velocity fields) and profile.png; prints the
-table and, last, one JSON line.
+Writes DIR/b1c/result.json, calibrated.json (the fitted material; experiments/mu_i_drum40.json
+is a copy, c1d_tracer_fit.py's default flow material), history.json, fields.png (our and the
+DEM's velocity fields) and profile.png (the start's, the fit's and the DEM's profiles); prints
+the table and, last, one JSON line.
 """
 
 from __future__ import annotations
@@ -36,15 +38,14 @@ import json
 import math
 import time
 
-import jax.numpy as jnp
+import jax
 import numpy as np
-from b1_drum import X_RANGE, dem_velocity_error
+from b1_drum import DEM_MIN_FILL, X_RANGE, dem_velocity_error
 from b1_fidelity_probe import run
 from common import PRECISION, log, shared_dir, start
 
 import jaxgran as jg
 from jaxgran import bed
-from jaxgran.analysis.tracers import nodal_velocity_at
 from jaxgran.fit import targets
 from jaxgran.fit.calibrate import LevenbergMarquardt
 from jaxgran.mechanics.lagrangian import stable_dt
@@ -52,26 +53,25 @@ from jaxgran.mechanics.lagrangian import stable_dt
 PERIOD, E, WALL_MU = 4.0, 1e5, 0.3
 FIT = ("mu_s", "I_0")
 START = jg.Params(phi=25.0, rpm=15.0, E=E, mu=WALL_MU, rho=930.0, fill=0.4, d_p=2e-3, rho_s=1500.0)
-DEM_ANGLE, PROFILE_WEIGHT = 29.0, 1e4  # [deg]; [1/(m/s)^2]: 1 cm/s weighs as 1 deg
+DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
+# issue 11's tolerances: each target's error counts in units of its own
+TOLERANCE = {"angle_deg": 1.0, "layer_m": 0.15 * DEM["layer_m"], "u_top_m_s": 0.2 * DEM["u_top_m_s"]}
 
 
 def dem_profile():
-    """The DEM's downslope profile: depths [m], the sample points [m] on its normal through the
-    axis, the downslope unit vector and the velocities [m/s]."""
+    """The DEM's downslope profile on the normal to its surface line through the axis: depths
+    [m] and velocities [m/s]."""
     d = np.load(shared_dir() / "dem" / "drum40" / "drum40_flow.npz")
     depth, u, n = d["layer_depth_normal"], d["layer_u_down_normal"], d["layer_count_normal"]
-    keep = (n > 0) & (depth >= 5e-4)
-    slope, icept = float(d["surface_slope"]), float(d["surface_intercept"])
-    beta = math.atan(slope)
-    normal = np.array([-math.sin(beta), math.cos(beta)])  # out of the bed
-    foot = np.array([-slope * icept, icept]) / (1.0 + slope**2)  # of the normal through the axis
-    pts = foot[None] - depth[keep, None] * normal[None]
-    return depth[keep], pts, np.asarray(d["downslope_unit_vector"]), u[keep]
+    keep = n > 0
+    return depth[keep], u[keep]
 
 
 def register(window):
-    """The two observables, averaged over the last ``window`` [s] of a run."""
-    depth, pts, down, _ = dem_profile()
+    """The observables, over the last ``window`` [s] of a run: the angle at every save, and
+    (layer, top speed) over their tolerances, measured by ``b1_drum.flow_measures``' NumPy
+    post-processing of the mean fields (a host callback: the fit's Jacobian is by differences,
+    so the measure need not be differentiable)."""
 
     def angle(traj, save_times):
         sel = save_times >= save_times[-1] - window - 1e-9
@@ -79,17 +79,22 @@ def register(window):
         a = bed.repose_angle(traj.evf, grid, X_RANGE, traj.scene.motion.solid(grid))
         return save_times[sel], a[sel]
 
-    def profile(traj, save_times):
+    def layer_top(traj, save_times):
         sel = np.nonzero(save_times >= save_times[-1] - window - 1e-9)[0]
-        m = jnp.pad(traj.mechanics.m[sel], ((0, 0), (1, 1), (1, 1)))
-        nodal = 0.25 * (m[:, :-1, :-1] + m[:, 1:, :-1] + m[:, :-1, 1:] + m[:, 1:, 1:])
-        total = nodal.sum(0)
-        # mass-weighted, as bed.time_mean_flow: an empty node does not count as at rest
-        vel = (nodal[..., None] * traj.mechanics.vel[sel]).sum(0) / jnp.maximum(total, 1e-12)[..., None]
-        v = nodal_velocity_at(vel, traj.scene.grid, np.asarray(pts, vel.dtype))
-        return depth, v @ np.asarray(down, vel.dtype)
+        grid, solid = traj.scene.grid, traj.scene.motion.solid(traj.scene.grid)
 
-    for kind, fn, ab in (("drum40_angle", angle, "t"), ("drum40_profile", profile, "depth")):
+        def measure(vel, m, evf, solid):
+            ang = float(np.mean(np.asarray(bed.repose_angle(evf, grid, X_RANGE, solid))))
+            v, nodal_m, e = bed.time_mean_flow(vel, m, evf, grid)
+            depth, u, fill = bed.normal_profile(v, nodal_m, e, grid, math.tan(math.radians(ang)))
+            layer, top = bed.layer_and_top_speed(depth, u, fill, DEM_MIN_FILL)
+            return np.array([layer / TOLERANCE["layer_m"], top / TOLERANCE["u_top_m_s"]], vel.dtype)
+
+        vel, m, evf = traj.mechanics.vel[sel], traj.mechanics.m[sel], traj.evf[sel]
+        y = jax.pure_callback(measure, jax.ShapeDtypeStruct((2,), vel.dtype), vel, m, evf, solid)
+        return np.array([0.0, 1.0]), y
+
+    for kind, fn, ab in (("drum40_angle", angle, "t"), ("drum40_layer_top", layer_top, "index")):
         if kind not in targets.OBSERVABLES:
             targets.register_observable(kind, fn, abscissa=ab)
 
@@ -105,10 +110,10 @@ def main():
     register(window)
     clock = time.perf_counter()
     spin = exp.simulate("spin-up", scene, START, 1.5 * PERIOD, save)
-    depth, _, _, u_dem = dem_profile()
     t_angle = np.arange(run_t - window, run_t + 1e-9, save)
-    tgs = [jg.Target("drum40_angle", tuple(t_angle), (DEM_ANGLE,) * len(t_angle)),
-           jg.Target("drum40_profile", tuple(depth), tuple(u_dem), weight=PROFILE_WEIGHT)]
+    tgs = [jg.Target("drum40_angle", tuple(t_angle), (DEM["angle_deg"],) * len(t_angle)),
+           jg.Target("drum40_layer_top", (0.0, 1.0), (DEM["layer_m"] / TOLERANCE["layer_m"],
+                                                     DEM["u_top_m_s"] / TOLERANCE["u_top_m_s"]), weight=2.0)]
     fit = jg.calibrate(scene, START, tgs, fit=FIT, steps=steps, t_end=run_t, save_every=save,
                        optimizer=LevenbergMarquardt(difference_step=0.02), progress=True,
                        bounds={"mu_s": (0.0, START.mu_2)},
@@ -121,7 +126,6 @@ def main():
                     material_params={n: float(getattr(p, n)) for n in FIT})
         rows[label] = r
         fields[label] = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])[1]
-    dem = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
     print(f"{'':>20} {'angle':>6} {'layer[mm]':>9} {'u_top':>6} {'bed_ratio':>9} {'v_rms/DEM':>9}")
     for label, r in rows.items():
         print(f"{label:>20} {r['angle_deg']:6.1f} {r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} "
@@ -131,26 +135,28 @@ def main():
     origin = "mu(I) mu_s, I_0 fitted by b1c_calibrate_mu_i.py to drum40's angle and profile"
     material = {"material": "mu_i", **cal, "mu_2": START.mu_2, "dx_m": dx, "E_Pa": E, "origin": origin}
     (exp.dir / "calibrated.json").write_text(json.dumps(material, indent=1) + "\n")
-    figures(exp, fields, fit)
+    figures(exp, fields, rows)
     exp.finish({"dx_m": dx, "fit": FIT, "fitted": cal, "loss": fit.loss, "history": fit.history,
-                "iterations": fit.iterations, "fit_wall_s": fit_s, "rows": rows, "dem": dem})
+                "iterations": fit.iterations, "fit_wall_s": fit_s, "rows": rows, "dem": DEM,
+                "tolerance": TOLERANCE})
 
 
-def figures(exp, fields, fit):
+def figures(exp, fields, rows):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    depth, _, _, u_dem = dem_profile()
-    x, y = fit.curves[1]
+    depth, u_dem = dem_profile()
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(u_dem, depth * 1e3, "k.", label="DEM drum40")
-    ax.plot(np.asarray(y), np.asarray(x) * 1e3, "-", label="jaxgran, calibrated mu(I)")
-    ax.invert_yaxis()
-    ax.set_xlabel("downslope velocity [m/s]")
-    ax.set_ylabel("depth below the DEM's surface line [mm]")
-    ax.legend()
+    for label, r in rows.items():
+        prof = r["profile"]
+        ax.plot(prof["u_down_m_s"], np.asarray(prof["depth_m"]) * 1e3, "-", label=f"jaxgran, {label}")
+    ax.set_ylim(30, -4)
+    ax.set_xlabel("mean downslope velocity [m/s]")
+    ax.set_ylabel("depth below the surface, on the normal through the axis [mm]")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(exp.path("profile.png"), dpi=110)
     plt.close(fig)
