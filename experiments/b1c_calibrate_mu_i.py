@@ -132,7 +132,8 @@ def main():
               f"{r['bed_rotation_ratio']:9.2f} {r['vel_rms_m_s'] / r['dem_rms_speed_m_s']:9.2f}")
     print(f"{'DEM drum40':>20} {29.0:6.1f} {9.9:9.1f} {0.185:6.3f} {0.97:9.2f} {0.0:9.2f}")
     cal = {n: float(getattr(fit.params, n)) for n in FIT}
-    origin = "mu(I) mu_s, I_0 fitted by b1c_calibrate_mu_i.py to drum40's angle and profile"
+    origin = ("mu(I) mu_s, I_0 fitted by b1c_calibrate_mu_i.py to drum40's dynamic angle, flowing-layer "
+              f"thickness and top speed (mu_2 Jop et al.'s), at dx = d_p = {dx * 1e3:g} mm, E = {E:g} Pa")
     material = {"material": "mu_i", **cal, "mu_2": START.mu_2, "dx_m": dx, "E_Pa": E, "origin": origin}
     (exp.dir / "calibrated.json").write_text(json.dumps(material, indent=1) + "\n")
     figures(exp, fields, rows)

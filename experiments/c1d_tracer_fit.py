@@ -7,9 +7,10 @@ Tracers (jaxgran.transport.tracer_mixing) have no numerical diffusion; binned on
 bins with the DEM's particle density they carry its finite-sample variance.
 
 Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, fill 0.4, wall friction mu = 0.3, rho = 930,
-d_p = 2 mm) with the flow material of ``--material-file`` (default ``mu_i_glass_beads.json``:
-mu(I) with Jop et al.'s glass beads, not fitted, at the converged setting of b1_convergence.py,
-dx = d_p = 2 mm, E = 1e5 Pa), one revolution to steady rolling, the flow frozen as its
+d_p = 2 mm) with the flow material of ``--material-file`` (default ``mu_i_drum40.json``: mu(I)
+with mu_s and I_0 fitted to drum40's flow by b1c_calibrate_mu_i.py, mu_2 Jop et al.'s, at the
+converged setting of b1_convergence.py, dx = d_p = 2 mm, E = 1e5 Pa; ``mu_i_glass_beads.json``
+is Jop et al.'s beads unfitted), one revolution to steady rolling, the flow frozen as its
 mean over the next half revolution (velocity, shear rate of the mean velocity, evf). Tracers:
 uniform over the bed (evf >= 1/2), as many per area as the DEM has particles (2136 in
 0.4 pi R^2 for drum40; 2317 small + 273 large for seg40), tracer step 0.01 s (RK4 advection +
@@ -36,7 +37,8 @@ optimum (the rejections and bin selections that flip with chi make it piecewise 
 the scan brackets the minimum, Adam refines it.
 
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file FILE]
-(FILE: default mu_i_glass_beads.json; or out/b1c/calibrated.json from b1c_calibrate_mu_i.py)
+(FILE: default mu_i_drum40.json, b1c_calibrate_mu_i.py's calibrated.json; or mu_i_glass_beads.json,
+nonlocal_glass_beads.json)
 Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
 scan.png (M vs t for the chi scan), loss_chi.png (loss vs log10 chi, scan and Adam path),
 fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40).
@@ -61,7 +63,7 @@ from jaxgran.io import plot
 from jaxgran.mechanics.lagrangian import stable_dt
 from jaxgran.transport import tracer_mixing as tm
 
-MATERIAL_FILE = Path(__file__).resolve().parent / "mu_i_glass_beads.json"
+MATERIAL_FILE = Path(__file__).resolve().parent / "mu_i_drum40.json"
 PERIOD = 4.0  # [s] at 15 rpm
 RADIUS = 0.035  # [m]
 PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, fill=0.4, d_p=2e-3)
@@ -83,9 +85,9 @@ def flow_run(exp, dx, params, material):
 
 def flow_settings(exp):
     """(dx [m], Params, material, numerical settings for the calibration file, origin): the
-    flow material of ``--material-file`` (default ``mu_i_glass_beads.json``: mu(I) with Jop et
-    al.'s glass beads at dx = d_p = 2 mm, E = 1e5 Pa, b1_convergence's converged setting; or
-    the ``calibrated.json`` of b1c_calibrate_mu_i.py) at its dx and E (5 mm with --quick)."""
+    flow material of ``--material-file`` (default ``mu_i_drum40.json``, the ``calibrated.json``
+    of b1c_calibrate_mu_i.py: mu(I) fitted to drum40's flow at dx = d_p = 2 mm, E = 1e5 Pa,
+    b1_convergence's converged setting) at its dx and E (5 mm with --quick)."""
     m = json.loads(Path(exp.args.material_file).read_text())
     params = PARAMS.replace(E=m["E_Pa"], mu_s=m["mu_s"], mu_2=m["mu_2"], I_0=m["I_0"],
                             **({"A_nl": m["A_nl"]} if "A_nl" in m else {}))
@@ -254,8 +256,8 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
 def main():
     def options(p):
         p.add_argument("--material-file", default=str(MATERIAL_FILE),
-                       help="the flow material: mu_i_glass_beads.json (default), nonlocal_glass_beads.json "
-                            "or b1c_calibrate_mu_i.py's calibrated.json")
+                       help="the flow material: mu_i_drum40.json (default; b1c's fit), "
+                            "mu_i_glass_beads.json or nonlocal_glass_beads.json")
         p.add_argument("--no-install", action="store_true",
                        help="leave experiments/calibrated_params.json as it is (a comparison run)")
 
