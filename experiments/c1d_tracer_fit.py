@@ -30,9 +30,9 @@ noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_
 I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
 start at the DEM's floor.
 
-Measured (full run, 2 cores, ~5 min; the README's table): floor M = 0.14 / 0.17 / 0.29 at
-1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the colours; chi = 0.15,
-RMSE 0.034; l_seg = 1.05 mm, RMSE 0.035. The soft loss is flat to its noise near the
+Measured (full run, 2 cores, ~5 min; the README's table; the default material): floor M =
+0.11 / 0.15 / 0.23 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the
+colours; chi = 0.18, RMSE 0.034; l_seg = 1.06 mm, RMSE 0.034. The soft loss is flat to its noise near the
 optimum (the rejections and bin selections that flip with chi make it piecewise smooth):
 the scan brackets the minimum, Adam refines it.
 
