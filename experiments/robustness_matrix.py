@@ -42,6 +42,7 @@ full mode, DIR/robustness/robustness.md in quick mode.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import subprocess
 import time
@@ -89,6 +90,9 @@ SHEAR_DX, SHEAR_LENGTH, SHEAR_SPEED, SHEAR_FAST = 2e-3, 0.02, 0.66, 5.0  # [m], 
 FLOW_GRAD_FIELDS = ("phi", "mu", "fill", "rpm", "chi")
 SHEAR_GRAD_FIELDS = ("phi", "chi")
 MU_I_GRAD_FIELDS = ("mu_s", "mu_2", "I_0")  # in place of phi with material "mu_i"
+# the flow material fitted to drum40 by b1c_calibrate_mu_i.py (the calibration pipeline's)
+_FIT_FILE = Path(__file__).resolve().parent / "mu_i_drum40.json"
+DRUM40_FIT = {k: v for k, v in json.loads(_FIT_FILE.read_text()).items() if k in ("mu_s", "I_0")}
 NONLOCAL_GRAD_FIELDS = MU_I_GRAD_FIELDS + ("A_nl",)  # and with material "nonlocal"
 TRANSPORT_GRAD_FIELDS = ("chi", "l_seg", "b_seg", "zeta", "fill", "rpm")
 
@@ -192,6 +196,10 @@ CASES = (
           note="no rate dependence (Drucker-Prager at mu_s)"),
     _flow("mechanics/mu_i I_0=1e-3+dx=finest", ("I_0", 1e-3), dx=FLOW_FINE, material="mu_i",
           note="friction near mu_2 at any flow"),
+    _flow("mechanics/mu_i drum40 fit+dx=finest", *DRUM40_FIT.items(), dx=FLOW_FINE, material="mu_i",
+          note="the material fitted to drum40 (mu_i_drum40.json)"),
+    _flow("mechanics/mu_i drum40 fit+float32+fill=95%", *DRUM40_FIT.items(), ("fill", 0.95), material="mu_i",
+          precision="float32"),
     _flow("mechanics/nonlocal", material="nonlocal", note="nonlocal fluidity, A = 0.48 (Henann & Kamrin)"),
     _flow("mechanics/nonlocal+float32", material="nonlocal", precision="float32"),
     _flow("mechanics/nonlocal+Fr=3+fill=95%", ("rpm", FR3), ("fill", 0.95), material="nonlocal"),
