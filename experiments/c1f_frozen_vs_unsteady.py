@@ -9,7 +9,9 @@ on its 5 mm bins, tracer step 0.01 s) then follow the three revolutions twice, w
 noise: (a) frozen: the mean flow of the half revolution after the spin-up, as the calibration
 and the predictions use it; (b) unsteady: the flow of each 0.05 s save interval (velocity and
 evf averaged over 0.25 s, so that its shear rate is coarse-grained in time like the frozen
-one's). Target: M differs by <= 0.03 at 1 / 2 / 3 revolutions. The cost: wall seconds per
+one's). Target: M differs by <= 0.03 at 1 / 2 / 3 revolutions; as a single save carries the
+binned index's sampling scatter, also printed: the mean difference over +-0.1 revolution around
+each mark and the RMS difference over every save. The cost: wall seconds per
 revolution of the flow solver (what a two-way run pays every revolution; compiled beforehand)
 against the frozen tracer run (what a calibration iteration pays once the flow is frozen;
 compiled beforehand).
@@ -72,10 +74,20 @@ def main():
         curves[f"tracers, {name} flow"] = (t / PERIOD, M)
         table[name] = {f"{n}": float(np.interp(n * PERIOD, t, M)) for n in range(1, revs + 1)}
     diff = {k: table["unsteady"][k] - table["frozen"][k] for k in table["frozen"]}
+    # single saves carry the binned index's sampling scatter; the curves compared as a whole:
+    (_, m_f), (_, m_u) = curves["tracers, frozen flow"], curves["tracers, unsteady flow"]
+    rms_diff = float(np.sqrt(np.mean((m_u - m_f) ** 2)))
+    window = int(round(0.1 * PERIOD / save))  # +-0.1 revolution around each mark
+    windowed = {k: float(np.mean(m_u[max(int(k) * per_rev - window, 0):int(k) * per_rev + window + 1]
+                                 - m_f[max(int(k) * per_rev - window, 0):int(k) * per_rev + window + 1]))
+                for k in table["frozen"]}
     for name in table:
         print(f"{name:>9}: " + "  ".join(f"M({k}) {v:.3f}" for k, v in table[name].items())
               + f"   {wall[name]:.2f} s per revolution", flush=True)
     print("unsteady - frozen: " + "  ".join(f"{k} rev {v:+.3f}" for k, v in diff.items()))
+    print("unsteady - frozen, mean over +-0.1 rev: "
+          + "  ".join(f"{k} rev {v:+.3f}" for k, v in windowed.items())
+          + f"; RMS over every save {rms_diff:.3f}")
     print(f"flow solver: {flow_s_per_rev:.1f} s per revolution = {flow_s_per_rev / wall['frozen']:.0f} x the "
           f"frozen tracer run")
     ref = None
@@ -85,6 +97,7 @@ def main():
                       reference=ref, title=f"drum40, chi = {params.chi:.3g}: frozen vs unsteady flow")
     exp.finish({"M_at_revolutions": table, "unsteady_minus_frozen": diff,
                 "max_abs_difference": max(abs(v) for v in diff.values()),
+                "unsteady_minus_frozen_windowed": windowed, "rms_difference": rms_diff,
                 "tracer_s_per_rev": wall, "flow_solver_s_per_rev": flow_s_per_rev,
                 "flow_over_frozen_cost": flow_s_per_rev / wall["frozen"], "smooth_s": SMOOTH,
                 "dx_m": dx, "params": params.to_dict()})
