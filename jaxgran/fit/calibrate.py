@@ -8,8 +8,9 @@ unconstrained space (:mod:`jaxgran.fit.bounds`: log for positive parameters, a s
 parameter, batched with ``vmap``: cheapest for a handful of scalars, no memory growth) or
 reverse mode (``jax.grad`` through the driver's per-save-interval checkpoints). The steps are
 an optax optimiser's (Adam by default) or Levenberg-Marquardt's (:class:`LevenbergMarquardt`:
-Gauss-Newton on the targets' residuals with their forward-mode Jacobian, damped where a step
-fails; a few iterations on least-squares problems of a handful of parameters).
+Gauss-Newton on the targets' residuals with their forward-mode or central-difference Jacobian,
+damped where a step fails; a few iterations on least-squares problems of a handful of
+parameters).
 """
 
 from __future__ import annotations
@@ -351,7 +352,7 @@ def calibrate(
         fit: names of the Params fields to fit.
         optimizer: an optax GradientTransformation on the unconstrained parameters (default:
             Adam, step 0.05, about 5 % of a log-parametrised value per step), or a
-            :class:`LevenbergMarquardt` (forward mode; ``params`` is then the best iterate).
+            :class:`LevenbergMarquardt` (``params`` is then the best iterate).
         steps: total number of optimiser steps (a resumed calibration counts its earlier ones).
         bounds: name -> ``(lo, hi)`` (either may be None) overriding
             :data:`jaxgran.fit.bounds.DEFAULT_BOUNDS` (log for positive parameters, sigmoid for
@@ -381,7 +382,7 @@ def calibrate(
     require(isinstance(steps, int) and steps >= 0, "steps", steps, "an integer >= 0")
     lm = isinstance(optimizer, LevenbergMarquardt)
     require(not lm or mode in ("auto", "forward"), "mode", mode,
-            "'auto' or 'forward' with LevenbergMarquardt (its Jacobian is forward mode)")
+            "'auto' or 'forward' with LevenbergMarquardt (its Jacobian: forward mode or differences)")
     mode = "forward" if lm else resolve_mode(mode, len(fit))
     t_end, save_every = time_plan(targets, t_end, save_every)
     plan(scene, t_end, save_every)
