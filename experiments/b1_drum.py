@@ -77,21 +77,29 @@ def flow_measures(scene, traj, period):
     (``bed.time_mean_flow``); the binned downslope profile on the normal through the axis from
     the mean evf's 1/2 level (``bed.normal_profile``), and from it the layer thickness and the
     top speed over bins with mean evf >= DEM_MIN_FILL; the bed rotation 2-6 mm above the wall."""
-    solid = scene.motion.solid(scene.grid)
     t = np.asarray(traj.t)
-    ang = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, solid))
     last = t >= t[-1] - 0.5 * period - 1e-9
-    angle = float(ang[last].mean())
-    vel, nodal_m, evf = bed.time_mean_flow(np.asarray(traj.mechanics.vel)[last],
-                                           np.asarray(traj.mechanics.m)[last], np.asarray(traj.evf)[last],
-                                           scene.grid)
-    depth, u, fill = bed.normal_profile(vel, nodal_m, evf, scene.grid, float(np.tan(np.deg2rad(angle))))
+    solid = scene.motion.solid(scene.grid)
+    fm = mean_flow_measures(scene.grid, solid, np.asarray(traj.mechanics.vel)[last],
+                            np.asarray(traj.mechanics.m)[last], np.asarray(traj.evf)[last])
+    fm["angles_deg"] = np.asarray(bed.repose_angle(traj.evf, scene.grid, X_RANGE, solid))
+    fm["bed_rotation_ratio"] = bed.wall_rotation_ratio(fm["vel"], scene.grid, fm["angle_deg"],
+                                                       2 * np.pi / period, 0.5 * DIAMETER)
+    return fm
+
+
+def mean_flow_measures(grid, solid, vel, m, evf) -> dict:
+    """The measures of :func:`flow_measures` (bed rotation aside; ``angles_deg`` of the window
+    only) from the saved series
+    ``vel (T, *node_shape, 2)``, ``m``, ``evf (T, *shape)`` of the window to average."""
+    ang = np.asarray(bed.repose_angle(evf, grid, X_RANGE, solid))
+    angle = float(ang.mean())
+    vel_w, nodal_m, evf_m = bed.time_mean_flow(vel, m, evf, grid)
+    depth, u, fill = bed.normal_profile(vel_w, nodal_m, evf_m, grid, float(np.tan(np.deg2rad(angle))))
     layer, top = bed.layer_and_top_speed(depth, u, fill, DEM_MIN_FILL)
-    return {"angle_deg": angle, "angle_std_deg": float(ang[last].std()), "angles_deg": ang,
+    return {"angle_deg": angle, "angle_std_deg": float(ang.std()), "angles_deg": ang,
             "layer_m": layer, "u_top_m_s": top, "depth_m": depth, "u_down_m_s": u, "fill": fill,
-            "bed_rotation_ratio": bed.wall_rotation_ratio(vel, scene.grid, angle, 2 * np.pi / period,
-                                                          0.5 * DIAMETER),
-            "vel": vel, "nodal_m": nodal_m, "evf": evf}
+            "vel": vel_w, "nodal_m": nodal_m, "evf": evf_m}
 
 
 def passive_bed(scene, traj, period, depth_min=0.015, band=5e-3):

@@ -35,12 +35,11 @@ the table and, last, one JSON line.
 from __future__ import annotations
 
 import json
-import math
 import time
 
 import jax
 import numpy as np
-from b1_drum import DEM_MIN_FILL, X_RANGE, dem_velocity_error
+from b1_drum import X_RANGE, dem_velocity_error, mean_flow_measures
 from b1_fidelity_probe import run
 from common import PRECISION, log, shared_dir, start
 
@@ -84,11 +83,9 @@ def register(window):
         grid, solid = traj.scene.grid, traj.scene.motion.solid(traj.scene.grid)
 
         def measure(vel, m, evf, solid):
-            ang = float(np.mean(np.asarray(bed.repose_angle(evf, grid, X_RANGE, solid))))
-            v, nodal_m, e = bed.time_mean_flow(vel, m, evf, grid)
-            depth, u, fill = bed.normal_profile(v, nodal_m, e, grid, math.tan(math.radians(ang)))
-            layer, top = bed.layer_and_top_speed(depth, u, fill, DEM_MIN_FILL)
-            return np.array([layer / TOLERANCE["layer_m"], top / TOLERANCE["u_top_m_s"]], vel.dtype)
+            fm = mean_flow_measures(grid, np.asarray(solid), np.asarray(vel), np.asarray(m), np.asarray(evf))
+            return np.array([fm["layer_m"] / TOLERANCE["layer_m"], fm["u_top_m_s"] / TOLERANCE["u_top_m_s"]],
+                            vel.dtype)
 
         vel, m, evf = traj.mechanics.vel[sel], traj.mechanics.m[sel], traj.evf[sel]
         y = jax.pure_callback(measure, jax.ShapeDtypeStruct((2,), vel.dtype), vel, m, evf, solid)
