@@ -183,7 +183,7 @@ def shear_in_layer(scene, traj, angle, period, depth_max=DEM_LAYER):
             "gamma_dot_mean_below": float(gd[bedm & ~top].mean())}
 
 
-def dem_velocity_error(scene, vel_nodes, evf, nodal_m):
+def dem_velocity_error(grid, vel_nodes, evf, nodal_m):
     """RMS difference [m/s] of our mean velocity against the DEM's 2.5 mm field, at DEM cells
     with solid fraction > 0.3 inside our bed (evf > 1/2 at the cell centre), and the DEM field
     itself. Ours is the mass-weighted mean over each DEM cell (``bed.cell_mean_velocity`` of
@@ -196,8 +196,8 @@ def dem_velocity_error(scene, vel_nodes, evf, nodal_m):
     X, Y = np.meshgrid(d["x_centres"], d["y_centres"], indexing="ij")
     pts = np.stack([X.ravel(), Y.ravel()], -1)
     h = float(d["x_edges"][1] - d["x_edges"][0])
-    ours = bed.cell_mean_velocity(vel_nodes, nodal_m, scene.grid, pts, h).reshape(X.shape + (2,))
-    full = bed._bilinear(evf, scene.grid, pts).reshape(X.shape) > 0.5
+    ours = bed.cell_mean_velocity(vel_nodes, nodal_m, grid, pts, h).reshape(X.shape + (2,))
+    full = bed._bilinear(evf, grid, pts).reshape(X.shape) > 0.5
     dem = np.stack([d["vx_mean"], d["vy_mean"]], -1)
     ok = full & (d["solid_fraction"] > 0.3) & np.isfinite(dem).all(-1) & np.isfinite(ours).all(-1)
     rms = float(np.sqrt(np.mean(np.sum((ours[ok] - dem[ok]) ** 2, -1))))
@@ -233,7 +233,7 @@ def main():
         result["angle"][f"{rpm:g}"] = {"mean_deg": mean, "std_deg": std}
         if rpm == 15.0:
             fm = flow_measures(scene, traj, 4.0)
-            cmp, fields = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])
+            cmp, fields = dem_velocity_error(scene.grid, fm["vel"], fm["evf"], fm["nodal_m"])
             result["rpm15"] = {"layer_thickness_m": fm["layer_m"], "u_surface_max_m_s": fm["u_top_m_s"],
                                "profile": {"depth_m": fm["depth_m"], "u_down_m_s": fm["u_down_m_s"],
                                            "fill": fm["fill"]},

@@ -79,7 +79,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
     wall = time.perf_counter() - t0
     fm = flow_measures(scene, traj, period)
     m = np.asarray(traj.mechanics.m)
-    err, _ = dem_velocity_error(scene, fm["vel"], fm["evf"], fm["nodal_m"])
+    err, _ = dem_velocity_error(scene.grid, fm["vel"], fm["evf"], fm["nodal_m"])
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
@@ -96,6 +96,11 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "passive_bed": passive_bed(scene, traj, period),
             "profile": {"depth_m": fm["depth_m"].tolist(), "u_down_m_s": fm["u_down_m_s"].tolist(),
                         "fill": fm["fill"].tolist()}}, fm
+
+
+def rms_ratio(row) -> float:
+    """The row's RMS velocity difference over the DEM field's RMS speed (nan without the DEM)."""
+    return row["vel_rms_m_s"] / row["dem_rms_speed_m_s"] if row["vel_rms_m_s"] is not None else float("nan")
 
 
 def print_dem_reference():
@@ -130,7 +135,9 @@ def main(argv=None):
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
     ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
-    ap.add_argument("--fill", type=float, default=0.4, help="filled fraction (drum40: 0.4) [-]")
+    ap.add_argument("--fill", type=float, default=0.4,
+                    help="filled fraction [-]: 0.4, drum40's chord (b1_convergence's rows); 0.375 holds "
+                         "drum40's mass at 930 kg/m^3 (common.dem_fill, what b1c fits at)")
     ap.add_argument("--saves-per-rev", type=int, default=80,
                     help="saves per revolution (the samples of the means)")
     ap.add_argument("--approach-width", type=float, default=0.0,
@@ -150,7 +157,7 @@ def main(argv=None):
     rows = []
     print_dem_reference()
     print(f"{'dx[mm]':>6} {'E[Pa]':>7} {'angle':>6} {'+-':>4} {'layer[mm]':>9} {'u_top':>6} "
-          f"{'bed_ratio':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
+          f"{'bed_ratio':>9} {'v_rms/DEM':>9} {'wall[s]':>7}   (DEM: 29.0 deg, 9.9 mm, 0.185 m/s, 0.97)")
     for dx in a.dx:
         for E in a.E:
             r = probe(dx, E, a.revs, a.phi, a.mu, stick=a.stick, staircase=a.staircase, material=a.material,
@@ -161,7 +168,7 @@ def main(argv=None):
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "
-                  f"{r['wall_s']:7.1f}", flush=True)
+                  f"{rms_ratio(r):9.2f} {r['wall_s']:7.1f}", flush=True)
             print("    bed > 15 mm below the surface, per radial band [mm]: v_t / (omega r), plastic shear "
                   "rate [1/s]: " + "; ".join(f"{lo * 1e3:.0f}-{hi * 1e3:.0f}: {q:.3f}, {g:.2f}"
                                              for lo, hi, q, g, _ in r["passive_bed"]), flush=True)

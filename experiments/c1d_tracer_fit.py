@@ -6,14 +6,16 @@ faster than the DEM (its numerical diffusion), so a chi fitted through it measur
 Tracers (jaxgran.transport.tracer_mixing) have no numerical diffusion; binned on the DEM's 5 mm
 bins with the DEM's particle density they carry its finite-sample variance.
 
-Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, fill 0.4, wall friction mu = 0.3, rho = 930,
-d_p = 2 mm) with the flow material of ``--material-file`` (default ``mu_i_drum40.json``: mu(I)
+Set-up: jg.scenes.drum (D = 0.07 m, 15 rpm, wall friction mu = 0.3, rho = 930, d_p = 2 mm;
+filled with each DEM case's mass at that density, ``common.dem_fill``: 0.375 for drum40, 0.395
+for seg40, whose 40 % chords hold looser packings than 0.62) with the flow material of
+``--material-file`` (default ``mu_i_drum40.json``: mu(I)
 with mu_s and I_0 fitted to drum40's flow by b1c_calibrate_mu_i.py, mu_2 Jop et al.'s, at the
 converged setting of b1_convergence.py, dx = d_p = 2 mm, E = 1e5 Pa; ``mu_i_glass_beads.json``
 is Jop et al.'s beads unfitted), one revolution to steady rolling, the flow frozen as its
 mean over the next half revolution (velocity, shear rate of the mean velocity, evf). Tracers:
-uniform over the bed (evf >= 1/2), as many per area as the DEM has particles (2136 in
-0.4 pi R^2 for drum40; 2317 small + 273 large for seg40), tracer step 0.01 s (RK4 advection +
+uniform over the bed (evf >= 1/2), as many as the DEM has particles (2136 for drum40;
+2317 small + 273 large for seg40; one flow per case), tracer step 0.01 s (RK4 advection +
 random walk), saves every 0.05 s (the DEM's dumps).
 
 (a) drum40, coloured x < 0: M around P on hard 5 mm bins (the DEM's definition) for chi = 0 (the
@@ -55,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from common import PRECISION, dem_csv, log, start
+from common import PRECISION, dem_csv, dem_fill, log, start
 
 import jaxgran as jg
 from jaxgran.analysis.tracers import binned_mixing_index
@@ -66,8 +68,7 @@ from jaxgran.transport import tracer_mixing as tm
 MATERIAL_FILE = Path(__file__).resolve().parent / "mu_i_drum40.json"
 PERIOD = 4.0  # [s] at 15 rpm
 RADIUS = 0.035  # [m]
-PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, fill=0.4, d_p=2e-3)
-DEM_BED_AREA = 0.4 * np.pi * RADIUS**2  # [m^2], the DEM's 40 % fill
+PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, d_p=2e-3)
 N_DRUM40, N_SMALL, N_LARGE = 2136, 2317, 273
 DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
 H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
@@ -75,11 +76,13 @@ CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
 LSEG_SCAN = (0.0, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
 
 
-def flow_run(exp, dx, params, material):
+def flow_run(exp, dx, params, material, case):
+    """The frozen mean flow of the drum filled with DEM ``case``'s mass (``common.dem_fill``)."""
+    params = params.replace(fill=dem_fill(case))
     dt = 0.9 * float(stable_dt(params.E, params.nu, params.rho, dx, 0.5))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), dt=dt, precision=PRECISION,
                            material=material)
-    traj = exp.simulate("flow", scene, params, 1.5 * PERIOD, 0.05, h5="flow.h5")
+    traj = exp.simulate(f"flow {case}", scene, params, 1.5 * PERIOD, 0.05, h5=f"flow_{case}.h5")
     return tm.frozen_flow(traj, 0.5 * PERIOD, radius=RADIUS)
 
 
@@ -127,7 +130,7 @@ def adam_forward(loss, x0: float, steps: int, lr: float):
 
 def drum40(exp, flow, n_saves, fit_steps):
     dem = dem_csv("drum40/drum40_mixing_extra.csv")
-    n = int(round(N_DRUM40 * tm.bed_area(flow) / DEM_BED_AREA))
+    n = int(round(N_DRUM40 * tm.bed_area(flow) / (dem_fill("drum40") * np.pi * RADIUS**2)))
     pts = jnp.asarray(tm.seed_bed(flow, n, np.random.default_rng(0)))
     red = np.asarray(pts[:, 0] < 0)
     key = jax.random.PRNGKey(0)
@@ -188,7 +191,7 @@ def drum40(exp, flow, n_saves, fit_steps):
 
 def seg40(exp, flow, chi, n_saves, fit_steps):
     dem = dem_csv("seg40/seg40_segregation.csv")
-    scale = tm.bed_area(flow) / DEM_BED_AREA
+    scale = tm.bed_area(flow) / (dem_fill("seg40") * np.pi * RADIUS**2)
     ns, nl = int(round(N_SMALL * scale)), int(round(N_LARGE * scale))
     pts = jnp.asarray(tm.seed_bed(flow, ns + nl, np.random.default_rng(1)))
     small = np.zeros(ns + nl, bool)
@@ -264,8 +267,9 @@ def main():
     exp = start(__file__, __doc__, options)
     quick = exp.quick
     dx, params, material, numerical, origin = flow_settings(exp)
-    flow = flow_run(exp, dx, params, material)
+    flow = flow_run(exp, dx, params, material, "drum40")
     res40, (t, M_fit, M_dem) = drum40(exp, flow, 80 if quick else 240, 4 if quick else 25)
+    flow = flow_run(exp, dx, params, material, "seg40")
     res_seg, (ts, I_fit, I_dem) = seg40(exp, flow, res40["fit"]["chi"], 80 if quick else 320,
                                         3 if quick else 15)
     with h5py.File(exp.path("tracers.h5"), "w") as f:

@@ -132,6 +132,31 @@ def dem_csv(relative: str) -> dict | None:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+BULK_SOLID_FRACTION = 0.62  # the DEM README's continuum density: 0.62 x 1500 kg/m^3
+# dem_fill() of shared/dem's cases (tests/test_metrics.py checks them against the files)
+DEM_FILL = {"drum40": 0.3749835418038182, "seg40": 0.395084485407066}
+
+
+def dem_fill(case: str) -> float:
+    """The continuum fill [-] that holds the DEM case's mass at the bulk density its README
+    prescribes: particle volume / (0.62 pi R^2 Lz). The DEM cuts its bed at the chord of its
+    ``fill_target`` but its packing is looser than 0.62 near the wall and in the flowing layer,
+    so a continuum of density 0.62 x 1500 kg/m^3 filled to the target would carry more material
+    than the DEM (drum40: 6.7 % more). From ``shared/dem/<case>``'s summary (drum40) or
+    params.json (seg40); :data:`DEM_FILL` when they are not there."""
+    root = shared_dir() / "dem" / case
+    src = root / f"{case}_summary.json"
+    if not src.is_file():
+        return DEM_FILL[case]
+    s = json.loads(src.read_text())
+    if "n_small" in s:  # bidisperse: small and large spheres
+        sizes = ((s["n_small"], s["dp"]), (s["n_large"], s["dp2"]))
+    else:
+        sizes = ((s["particle_count"], s["particle_diameter_m"]),)
+    volume = sum(n * math.pi * d**3 / 6.0 for n, d in sizes)
+    return volume / (BULK_SOLID_FRACTION * math.pi * s["R"] ** 2 * s["Lz"])
+
+
 def colour_left(state, grid):
     """``state`` with one species, red where x < 0 as the DEM colours drum40 (the cell's share
     of x < 0, so the cut is sharp at any dx)."""

@@ -19,6 +19,7 @@ Run:  python experiments/g3_tangent_growth.py [--quick] [--out DIR] [--dx 2e-3] 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -37,6 +38,9 @@ def extra(p):
     p.add_argument("--dx", type=float, default=2e-3, help="cell size [m]")
     p.add_argument("--revs", type=float, default=1.0, help="revolutions from rest")
     p.add_argument("--step", type=float, default=0.02, help="central-difference step in log I_0")
+    p.add_argument("--vapour-fill", type=float, default=None,
+                   help="GranularMechanics.vapour_fill [-] (default: the scene's, 1e-3; 0: the exact "
+                        "derivatives, which grow)")
 
 
 def main():
@@ -46,6 +50,9 @@ def main():
     params = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), precision=PRECISION,
                            params=params, material="mu_i")
+    if exp.args.vapour_fill is not None:
+        motion = dataclasses.replace(scene.motion, vapour_fill=exp.args.vapour_fill)
+        scene = dataclasses.replace(scene, motion=motion)
     solid = scene.motion.solid(scene.grid)
     save = PERIOD / 20
 
@@ -70,7 +77,8 @@ def main():
     growth = np.polyfit(t[late], np.log(np.abs(tangent[late]) + 1e-300), 1)[0]
     last = t >= t[-1] - 0.5 * PERIOD - 1e-9
     log(f"[g3] AD run {ad_s:.0f} s; |tangent| e-folds every {1 / growth:.3g} s over the second half")
-    exp.finish({"dx_m": dx, "revs": revs, "step": h, "t_s": t, "angle_deg": a, "ad": tangent, "fd": fd,
+    exp.finish({"dx_m": dx, "revs": revs, "vapour_fill": scene.motion.vapour_fill, "step": h,
+                "t_s": t, "angle_deg": a, "ad": tangent, "fd": fd,
                 "efold_s": 1.0 / growth, "angle_std_last_half_rev_deg": float(a[last].std()),
                 "ad_wall_s": ad_s})
 

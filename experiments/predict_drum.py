@@ -15,7 +15,13 @@ revolutions. Segregation: a random mixture of d_p and ``--large`` grains in equa
 corrected for the tracers' excess random-mixture variance as in c1d (``--random-floor``, the
 DEM's I at t0; 0.30 for seg40's bins).
 
+The bed: ``--fill`` is the continuum's, at the bulk density 0.62 x 1500 kg/m^3; a DEM bed cut at
+a chord packs looser than that near the wall and in the flowing layer, so give the DEM case's
+particle count with ``--grains`` to fill with its mass (drum40: 2136 grains -> 0.375; the fill
+the calibration ran at, experiments/common.py ``dem_fill``).
+
 Run:  python experiments/predict_drum.py --diameter 0.07 --fill 0.4 --rpm 15 --d_p 2e-3 [--seg]
+          [--grains 2136] [--depth 0.01]
 Writes DIR/predict/result.json and curve.png; prints the curve as JSON last.
 """
 
@@ -63,6 +69,18 @@ def frozen(diameter, fill, rpm, params, numerical):
     return tm.frozen_flow(traj, 0.5 * period, radius=0.5 * diameter), period
 
 
+def mass_fill(n, diameter, depth, d, large=None):
+    """The fill [-] of a drum of ``diameter`` [m] holding ``n`` grains of ``d`` [m] in a slab of
+    ``depth`` [m] at solid fraction 0.62; with ``large`` [m], ``n`` small and large grains in
+    equal total volume (the --seg mixture)."""
+    if large is None:
+        volume = n * np.pi / 6 * d**3
+    else:  # n_large = n_small (d / large)^3: the two sizes hold the same volume
+        n_small = n / (1.0 + (d / large) ** 3)
+        volume = 2 * n_small * np.pi / 6 * d**3
+    return float(volume / (SOLID_FRACTION * np.pi * (diameter / 2) ** 2 * depth))
+
+
 def grains(flow, d, depth):
     """How many grains of diameter ``d`` [m] a slab of ``depth`` [m] holds over the bed."""
     return int(round(tm.bed_area(flow) * depth * SOLID_FRACTION / (np.pi / 6 * d**3)))
@@ -82,7 +100,11 @@ def mixing_curve(flow, period, params, d_p, depth, bin_side, revs, seed=0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--diameter", type=float, default=0.07, help="drum diameter [m]")
-    ap.add_argument("--fill", type=float, default=0.4, help="fill fraction of the cross-section [-]")
+    ap.add_argument("--fill", type=float, default=0.4,
+                    help="the continuum's fill fraction of the cross-section at solid fraction 0.62 [-]")
+    ap.add_argument("--grains", type=int, default=None,
+                    help="the DEM case's particle count in its slab of --depth (with --seg: small + large); "
+                         "sets --fill to the fill holding their volume at 0.62 (drum40: 2136 -> 0.375)")
     ap.add_argument("--rpm", type=float, default=15.0, help="rotation speed [rev/min]")
     ap.add_argument("--d_p", type=float, default=2e-3, help="grain diameter (the small one with --seg) [m]")
     ap.add_argument("--seg", action="store_true", help="radial segregation of a bidisperse mixture")
@@ -93,6 +115,8 @@ def main(argv=None):
     ap.add_argument("--revs", type=float, default=None, help="revolutions (3; 4 with --seg)")
     ap.add_argument("--out", default=None, help="output folder (default out/)")
     a = ap.parse_args(argv)
+    if a.grains is not None:
+        a.fill = mass_fill(a.grains, a.diameter, a.depth, a.d_p, a.large if a.seg else None)
     cal = json.loads(CALIBRATION.read_text())
     params = jg.Params(**cal["params"]).replace(d_p=a.d_p)
     flow, period = frozen(a.diameter, a.fill, a.rpm, params, cal["numerical"])

@@ -83,3 +83,33 @@ def test_remap_is_differentiable():
     fields = _random((1,) + grid.shape, 7)
     g = jax.grad(lambda s: jnp.sum(remap_step(s * vel, evf, fields, grid, 0.01, RHO, 1)[2] ** 2))(1.0)
     assert np.isfinite(float(g))
+
+
+def test_vapour_fill_keeps_the_velocity_and_scales_its_derivative():
+    """With ``vapour_fill`` the remapped nodal velocity is the exact one, to the bit, and its
+    forward- and reverse-mode derivatives are scaled by x^4 / (1 + x^4), x = nodal mass over
+    vapour_fill of a full node's: 0.9999 at 10 vapour_fill, 1e-4 at 0.1, half at 1."""
+    from jaxgran.mechanics.eulerian import _velocity
+
+    full = RHO * 1e-4
+    share = jnp.asarray([10.0, 1.0, 0.1]) * 1e-3
+    w = np.array([1e4 / (1 + 1e4), 0.5, 1e-4 / (1 + 1e-4)])
+
+    def v_of(s, floor):
+        mass = share * full
+        return _velocity(mass[:, None] * jnp.asarray([[0.3, -0.2]]) * s, mass, 1e-12 * full, floor, full)
+
+    exact, v = v_of(1.0, 0.0), v_of(1.0, 1e-3)
+    assert np.array_equal(np.asarray(exact), np.asarray(v))
+    tangent = jax.jvp(lambda s: v_of(s, 1e-3), (1.0,), (1.0,))[1]
+    np.testing.assert_allclose(np.asarray(tangent[:, 0]), 0.3 * w, rtol=1e-12)
+    np.testing.assert_allclose(jax.grad(lambda s: v_of(s, 1e-3)[:, 0].sum())(1.0), 0.3 * w.sum(), rtol=1e-12)
+    # the remap's values do not depend on it
+    grid = Grid((16, 12), 0.01, periodic=(True, True))
+    vel = jnp.zeros(grid.node_shape + (2,)).at[..., 0].set(0.3)
+    evf = _random(grid.shape, 3, 0.0, 1.0).at[2:5].set(1e-5)
+    fields = _random((2,) + grid.shape, 4)
+    a = remap_step(vel, evf, fields, grid, 0.005, RHO, 0)
+    b = remap_step(vel, evf, fields, grid, 0.005, RHO, 0, vapour_fill=1e-3)
+    for x, y in zip(a[:3], b[:3]):
+        assert np.array_equal(np.asarray(x), np.asarray(y))

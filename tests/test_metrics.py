@@ -188,6 +188,25 @@ def test_the_profile_measure_takes_its_floor_and_origin_from_the_dem_profile():
     assert abs(ref["half_density_depth_m"]) < 0.2e-3
 
 
+def test_the_dem_fill_holds_the_dem_mass_at_the_bulk_density():
+    """common.dem_fill: the DEM's particle volume over 0.62 of its drum volume; drum40's 2136
+    spheres of 2 mm in a 10 mm slice of a 70 mm drum give 0.375 by hand, and the fallback
+    constants equal what the files give."""
+    import math
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from common import DEM_FILL, dem_fill, shared_dir
+
+    by_hand = 2136 * math.pi * 0.002**3 / 6 / (0.62 * math.pi * 0.035**2 * 0.01)
+    assert abs(DEM_FILL["drum40"] - by_hand) < 1e-12
+    if not (shared_dir() / "dem" / "seg40").is_dir():
+        pytest.skip("shared/dem not present")
+    for case in ("drum40", "seg40"):
+        assert abs(dem_fill(case) - DEM_FILL[case]) < 1e-12
+
+
 def test_passive_bed_reads_one_for_solid_body_rotation():
     """b1_drum.passive_bed on a drum state turned into exact solid-body rotation (omega of a
     15 rpm period, every save the same) gives v_t / (omega r) = 1 in every band, and the plastic

@@ -91,15 +91,42 @@ def _close(x, grid: Grid):
 
 
 @jax.named_call
+def vapour_weight(fill, vapour_fill: float):
+    """``x^4 / (1 + x^4)``, ``x = fill / vapour_fill``: the share [-] of a cell's or node's
+    derivative that :func:`without_vapour_tangent` keeps (0.9999 at 10 ``vapour_fill``, 1e-4
+    at 0.1)."""
+    x4 = (fill / vapour_fill) ** 4
+    return x4 / (1.0 + x4)
+
+
+def without_vapour_tangent(x, weight):
+    """``x`` itself, with its derivative (forward and reverse mode) scaled by ``weight``."""
+    held = jax.lax.stop_gradient(x)
+    return held + weight * (x - held)
+
+
+def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
+    """Nodal velocity ``mom / mass``, 0 at nodes with no more than ``tiny`` [kg] of mass; with
+    ``vapour_fill`` > 0 [-] its derivative is scaled by :func:`vapour_weight` of the node's
+    fill (``mass / full_mass``, ``full_mass`` [kg] a full node's), the value unchanged."""
+    live = mass > tiny
+    v = jnp.where(live[..., None], mom / jnp.where(live, mass, 1.0)[..., None], 0.0)
+    if vapour_fill > 0:
+        v = without_vapour_tangent(v, vapour_weight(mass / full_mass, vapour_fill)[..., None])
+    return v
+
+
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
-               field_limiter: str | None = None):
+               field_limiter: str | None = None, vapour_fill: float = 0.0):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
         vel: nodal velocity [m/s] ``(*node_shape, dim)``; evf: ``shape``; fields: per-material
             cell fields ``(k, *shape)`` (concentrations, stress components, plastic strain);
             rho: material density [kg/m^3] (uniform); limiter: for evf (the material interface);
-            field_limiter: for the cell fields and the nodal velocity (default ``limiter``).
+            field_limiter: for the cell fields and the nodal velocity (default ``limiter``);
+            vapour_fill: nodes holding less than about this share of a full node [-] carry
+            no derivative of their velocity (:func:`_velocity`; 0: exact derivatives).
     Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
     fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
@@ -108,6 +135,7 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     mom = mass_n[..., None] * _distinct(vel, grid)
     fl = field_limiter or limiter
     tiny = 1e-12 * jnp.max(mass_n)
+    full_mass = rho * grid.cell_volume
     face_u = face_velocities(vel, grid)
     axes = list(range(grid.dim))
 
@@ -124,8 +152,7 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                 dual_cr = dual_flux(courant, grid, a)
                 # nodes with next to no mass have no velocity to carry (and 1/mass^2 in the
                 # reverse pass would overflow): the same relative threshold as the final velocity
-                live = (mass_ > tiny)[..., None]
-                v = jnp.where(live, mom_ / jnp.where(live, mass_[..., None], 1.0), 0.0)
+                v = _velocity(mom_, mass_, tiny, vapour_fill, full_mass)
                 v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
@@ -139,6 +166,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     else:
         carry = jax.lax.cond(parity % 2 == 0, run(axes), run(axes[::-1]), carry)
     evf, fields, mass_n, mom, fluxes = carry
-    vel = jnp.where((mass_n > tiny)[..., None], mom / jnp.where(mass_n > tiny, mass_n, 1.0)[..., None], 0.0)
+    vel = _velocity(mom, mass_n, tiny, vapour_fill, full_mass)
     return _close(vel, grid), evf, fields, fluxes
 

@@ -29,7 +29,7 @@ from ..core.state import Kinematics, State
 from ..transport import advection
 from ..transport.advection import convection_dt
 from . import contact
-from .eulerian import face_velocities, remap_step
+from .eulerian import face_velocities, remap_step, vapour_weight, without_vapour_tangent
 from .lagrangian import (
     MATERIALS,
     MechanicsState,
@@ -124,6 +124,17 @@ class GranularMechanics(Motion):
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
+        vapour_fill: fill [-] below which the remap's "vapour" (the trace of material a TVD
+            remap leaves above the free surface, fills 1e-9 to 1e-3 of a cell) carries no
+            derivative: a cell's stress and a node's velocity keep their values, and their
+            derivatives (forward and reverse mode) are scaled by
+            :func:`jaxgran.mechanics.eulerian.vapour_weight` of their fill. Why: the vapour's
+            state is a ratio of fluxes that nearly cancel, so its linearisation amplifies
+            perturbations, which grow through the surface cells into the bed: forward-mode
+            tangents of the 2 mm drum grew with an e-folding time of 0.25 s while the flow
+            was steady (experiments/g3_tangent_growth.py). The flow itself is unchanged
+            (to the bit); 0: the exact derivatives of the step map (docs/theory.md
+            section 10.1).
     """
 
     bodies: tuple = ()
@@ -146,6 +157,7 @@ class GranularMechanics(Motion):
     approach_width: float = 0.0
     slip_width: float = 0.0
     loose_width: float = 0.0
+    vapour_fill: float = 1e-3
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -180,6 +192,8 @@ class GranularMechanics(Motion):
             require(is_number(value) and 0 <= value <= 100, name, value, f"0 <= {name} <= 100 [m/s^2]")
         require(is_number(self.loose_width) and 0 <= self.loose_width <= 0.1, "loose_width",
                 self.loose_width, "0 <= loose_width <= 0.1 [-]")
+        require(is_number(self.vapour_fill) and 0 <= self.vapour_fill <= 0.01, "vapour_fill",
+                self.vapour_fill, "0 <= vapour_fill <= 0.01 [-]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a motion that does not fit ``grid``."""
@@ -317,13 +331,18 @@ class GranularMechanics(Motion):
         carried = [] if self.subcycled else [state.conc]
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                            limiter=limiter, field_limiter=self.field_limiter)
+                                            limiter=limiter, field_limiter=self.field_limiter,
+                                            vapour_fill=self.vapour_fill)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)
         c = elastic_wave_speed(params.E, params.nu, params.rho)
         keep = loose_relaxation(m, dt, c, grid.dx, self.loose_fill, self.loose_width) * (m > 0)
         stress = keep[..., None] * jnp.moveaxis(fields[-1 - nc:-1], 0, -1)
+        if self.vapour_fill > 0:
+            w = vapour_weight(m, self.vapour_fill)
+            stress = without_vapour_tangent(stress, w[..., None])
+            m = without_vapour_tangent(m, w)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
         conc = state.conc if self.subcycled else fields[:ns]
