@@ -40,6 +40,7 @@ from b1_drum import (  # noqa: E402
     flow_measures,
     passive_bed,
 )
+from common import dem_fill  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
 
@@ -80,6 +81,8 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
     fm = flow_measures(scene, traj, period)
     m = np.asarray(traj.mechanics.m)
     err, _ = dem_velocity_error(scene.grid, fm["vel"], fm["evf"], fm["nodal_m"])
+    front_h, front_last = surface_front(scene.grid, traj.evf[-1], fm["angle_deg"])
+    front_mean = surface_front(scene.grid, fm["evf"], fm["angle_deg"])[1]
     return {"dx_m": dx, "E_Pa": E, "revs": revs, "phi_deg": phi, "mu": mu, "stick": stick,
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
@@ -94,8 +97,25 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "evf_max": float(np.asarray(traj.evf).max()), "wall_s": round(wall, 1),
             "material_params": material_params or {}, "fill": fill,
             "passive_bed": passive_bed(scene, traj, period),
+            "front": {"h_m": front_h.tolist(), "evf_last_save": front_last.tolist(),
+                      "evf_mean": front_mean.tolist()},
             "profile": {"depth_m": fm["depth_m"].tolist(), "u_down_m_s": fm["u_down_m_s"].tolist(),
                         "fill": fm["fill"].tolist()}}, fm
+
+
+def surface_front(grid, evf, angle_deg, strip=5e-3):
+    """The free surface's front on the normal through the axis: (normal distance of each bin
+    from the axis [m], mean evf [-] of the cells of the ``strip``-wide strip [m] whose centres
+    fall in each bin, one cell size deep) of one evf field, from 13 mm below the axis to it
+    (the DEM's line of top-most centres lies 4.9 mm below the axis)."""
+    a = np.deg2rad(angle_deg)
+    xc, yc = (np.asarray(c) for c in grid.cell_centers())
+    h = -np.sin(a) * xc + np.cos(a) * yc
+    s = -np.cos(a) * xc - np.sin(a) * yc
+    centres = np.arange(-0.013, 0.0, grid.dx)
+    e = np.asarray(evf)
+    cells = [(np.abs(s) < strip) & (np.abs(h - c) < grid.dx / 2) for c in centres]
+    return centres, np.array([e[k].mean() if k.any() else np.nan for k in cells])
 
 
 def rms_ratio(row) -> float:
@@ -113,6 +133,9 @@ def print_dem_reference():
           f"from 20 = mean evf >= {ref['min_fill']:.3f}; its particle density is half the bulk's "
           f"{ref['half_density_depth_m'] * 1e3:.2f} mm below its line of top-most centres (our depth 0: "
           "the mean evf's 1/2 level)")
+    fill = dem_fill("drum40")
+    print(f"DEM drum40 mass: the fill {fill:.4f} at 930 kg/m^3 (its 40 % chord at 0.62 would hold "
+          f"{(0.4 / fill - 1) * 100:.1f} % more; common.dem_fill)")
     print("DEM drum40 bed > 15 mm below its surface, per radial band [mm]: v_t / (omega r): "
           + "; ".join(f"{lo * 1e3:.0f}-{hi * 1e3:.0f}: {q:.3f}" for lo, hi, q, _ in dem_passive_bed()))
 
@@ -172,6 +195,11 @@ def main(argv=None):
             print("    bed > 15 mm below the surface, per radial band [mm]: v_t / (omega r), plastic shear "
                   "rate [1/s]: " + "; ".join(f"{lo * 1e3:.0f}-{hi * 1e3:.0f}: {q:.3f}, {g:.2f}"
                                              for lo, hi, q, g, _ in r["passive_bed"]), flush=True)
+            f = r["front"]
+            bins = "; ".join(f"{h * 1e3:.0f}: {x:.2f} / {y:.2f}"
+                             for h, x, y in zip(f["h_m"], f["evf_last_save"], f["evf_mean"]))
+            print("    free-surface front on the normal through the axis, one-cell bins [mm from the axis]: "
+                  f"evf at the last save / mean: {bins}", flush=True)
     print(json.dumps({"id": "b1_fidelity_probe", "quick": a.quick, "phi": a.phi, "mu": a.mu,
                       "material": a.material, "hourglass": a.hourglass, "bulk_viscosity": a.bulk_viscosity,
                       "field_limiter": a.field_limiter, "dt_factor": a.dt_factor,

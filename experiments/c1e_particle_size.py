@@ -1,6 +1,7 @@
 """C1e: the particle size in D = chi gamma_dot d_p^2 (issue 12 item 7), chi fixed.
 
-The drum40 set-up through the calibrated prediction pipeline of ``predict_drum.py`` (flow
+The drum40 set-up (filled with its mass, ``common.dem_fill``) through the calibrated
+prediction pipeline of ``predict_drum.py`` (flow
 solver to steady rolling, frozen mean flow, random-walk tracers, M around P on the DEM's 5 mm
 bins) for grains of d_p = 1.3 mm (the literature drum that drum40 enlarged) and 2 mm (drum40)
 with the material and chi of ``experiments/calibrated_params.json`` unchanged. The grain size
@@ -27,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from common import start  # noqa: E402  (switches on x64)
+from common import dem_fill, start  # noqa: E402  (switches on x64)
 from predict_drum import CALIBRATION, frozen, grains, mixing_curve  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
@@ -47,7 +48,7 @@ def main():
     curves, rows = {}, {}
     for d in SIZES:
         p = params.replace(d_p=d)
-        flow, period = frozen(0.07, 0.4, 15.0, p, numerical)
+        flow, period = frozen(0.07, dem_fill("drum40"), 15.0, p, numerical)
         for label, depth in (("DEM count", DEPTH), ("equal count", same_depth if d == SIZES[0] else DEPTH)):
             if label == "equal count" and d == SIZES[1]:
                 continue  # the same run as its DEM count

@@ -1,7 +1,7 @@
 """C1f: is the frozen flow good enough? Tracers in the frozen mean flow against tracers in the
 flow as it evolves (issue 12 item 3), and what each costs per revolution.
 
-Set-up: the prediction pipeline's drum40 (``predict_drum.py``: D = 0.07 m, 15 rpm, 40 % fill,
+Set-up: the prediction pipeline's drum40 (``predict_drum.py``: D = 0.07 m, 15 rpm, drum40's mass,
 the flow material, mesh rule and chi of ``experiments/calibrated_params.json``, E = 1e5 Pa).
 The flow solver turns one revolution from rest to steady rolling and then goes on for three
 more, saving every 0.05 s. Tracers coloured x < 0 (as many as the DEM's 2136 grains, M around P
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from common import dem_csv, start  # noqa: E402  (switches on x64)
+from common import dem_csv, dem_fill, start  # noqa: E402  (switches on x64)
 from predict_drum import CALIBRATION, PER_SAVE, TRACER_DT, E, flow_scene  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
@@ -47,7 +47,7 @@ def main():
     exp = start(__file__, __doc__)
     revs = 1 if exp.quick else 3
     cal = json.loads(CALIBRATION.read_text())
-    params = jg.Params(**cal["params"]).replace(rpm=15.0, fill=0.4, E=E)
+    params = jg.Params(**cal["params"]).replace(rpm=15.0, fill=dem_fill("drum40"), E=E)
     scene, dx = flow_scene(DIAMETER, params, cal["numerical"])
     save = TRACER_DT * PER_SAVE
     per_rev = int(round(PERIOD / save))  # one compiled chunk per revolution, compiled by the spin-up

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 from ..core import stencils
 from ..core.grid import Grid
+from ..core.smooth import vapour_weight, without_vapour_tangent
 from ..transport import advection as remap
 from .lagrangian import nodal_mass
 
@@ -91,20 +92,6 @@ def _close(x, grid: Grid):
 
 
 @jax.named_call
-def vapour_weight(fill, vapour_fill: float):
-    """``x^4 / (1 + x^4)``, ``x = fill / vapour_fill``: the share [-] of a cell's or node's
-    derivative that :func:`without_vapour_tangent` keeps (0.9999 at 10 ``vapour_fill``, 1e-4
-    at 0.1)."""
-    x4 = (fill / vapour_fill) ** 4
-    return x4 / (1.0 + x4)
-
-
-def without_vapour_tangent(x, weight):
-    """``x`` itself, with its derivative (forward and reverse mode) scaled by ``weight``."""
-    held = jax.lax.stop_gradient(x)
-    return held + weight * (x - held)
-
-
 def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
     """Nodal velocity ``mom / mass``, 0 at nodes with no more than ``tiny`` [kg] of mass; with
     ``vapour_fill`` > 0 [-] its derivative is scaled by :func:`vapour_weight` of the node's

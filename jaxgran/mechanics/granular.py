@@ -25,11 +25,12 @@ from ..core.errors import is_number, require
 from ..core.grid import Grid, nodes_touching, solid_cells
 from ..core.motion import Motion
 from ..core.scheme import LIMITERS, Scheme
+from ..core.smooth import vapour_weight, without_vapour_tangent
 from ..core.state import Kinematics, State
 from ..transport import advection
 from ..transport.advection import convection_dt
 from . import contact
-from .eulerian import face_velocities, remap_step, vapour_weight, without_vapour_tangent
+from .eulerian import face_velocities, remap_step
 from .lagrangian import (
     MATERIALS,
     MechanicsState,
@@ -126,15 +127,17 @@ class GranularMechanics(Motion):
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
         vapour_fill: fill [-] below which the remap's "vapour" (the trace of material a TVD
             remap leaves above the free surface, fills 1e-9 to 1e-3 of a cell) carries no
-            derivative: a cell's stress and a node's velocity keep their values, and their
-            derivatives (forward and reverse mode) are scaled by
-            :func:`jaxgran.mechanics.eulerian.vapour_weight` of their fill. Why: the vapour's
-            state is a ratio of fluxes that nearly cancel, so its linearisation amplifies
+            derivative: a cell's fill and stress and a node's velocity keep their values, and
+            their derivatives (forward and reverse mode) are scaled by
+            :func:`jaxgran.core.smooth.vapour_weight` of their fill. Why: the vapour's state
+            is a ratio of fluxes that nearly cancel, so its linearisation amplifies
             perturbations, which grow through the surface cells into the bed: forward-mode
             tangents of the 2 mm drum grew with an e-folding time of 0.25 s while the flow
-            was steady (experiments/g3_tangent_growth.py). The flow itself is unchanged
-            (to the bit); 0: the exact derivatives of the step map (docs/theory.md
-            section 10.1).
+            was steady (experiments/g3_tangent_growth.py). The flow itself is unchanged (to
+            the bit); the derivatives are those of a flow whose vapour does not respond, so
+            they miss what moves through it (the fill's derivative is not conserved there):
+            with 1e-4 the tangent of a revolution stays bounded and follows central
+            differences (the G3 row, docs/theory.md section 10.1); 0: the exact derivatives.
     """
 
     bodies: tuple = ()
@@ -157,7 +160,7 @@ class GranularMechanics(Motion):
     approach_width: float = 0.0
     slip_width: float = 0.0
     loose_width: float = 0.0
-    vapour_fill: float = 1e-3
+    vapour_fill: float = 1e-4
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
