@@ -5,14 +5,16 @@ friction 0.3, float64, E = 1e5 Pa, dx = 2 mm, the converged setting) from rest f
 revolutions; at every save (1/20 revolution) the surface angle's derivative with respect to
 log I_0 by forward mode (one ``jax.jvp`` through the run) and by central differences of
 +-``--step`` in log I_0 (two more runs). The flow itself becomes steady within a revolution
-(the angle's spread over the last half revolution is printed), yet the tangent of the
-explicit step map grows exponentially: the exact derivative of a long run then describes its
-sensitivity to an infinitesimal change, not the response of its steady means to a finite
-one, which the differences measure. The e-folding time is fitted to log |tangent| over the
-second half of the run.
+(the angle's spread over the last half revolution is printed). With the exact derivatives of
+the step map (``--vapour-fill 0``) the tangent grows exponentially from ~1.4 s, in the
+remap's near-empty "vapour" cells and nodes first, then through the surface into the bed;
+with the default ``GranularMechanics.vapour_fill`` (their derivatives cut, the flow
+unchanged) it stays bounded. The e-folding time is fitted to log |tangent| over the second
+half of the run (negative: no growth); the means of both derivatives over the last half
+revolution are printed.
 
 Run:  python experiments/g3_tangent_growth.py [--quick] [--out DIR] [--dx 2e-3] [--revs 1]
-          [--step 0.02]
+          [--step 0.02] [--vapour-fill 0]
 (--quick: dx 5 mm, 0.5 revolution). Writes DIR/g3/result.json; prints one row per save
 (t, angle, AD, FD) and, last, one JSON line.
 """
@@ -77,9 +79,13 @@ def main():
     growth = np.polyfit(t[late], np.log(np.abs(tangent[late]) + 1e-300), 1)[0]
     last = t >= t[-1] - 0.5 * PERIOD - 1e-9
     log(f"[g3] AD run {ad_s:.0f} s; |tangent| e-folds every {1 / growth:.3g} s over the second half")
+    print(f"last half revolution: mean AD {tangent[last].mean():.4g}, mean FD {fd[last].mean():.4g}, "
+          f"largest |AD - FD| at a save {np.abs(tangent - fd)[last].max():.3g}")
     exp.finish({"dx_m": dx, "revs": revs, "vapour_fill": scene.motion.vapour_fill, "step": h,
                 "t_s": t, "angle_deg": a, "ad": tangent, "fd": fd,
-                "efold_s": 1.0 / growth, "angle_std_last_half_rev_deg": float(a[last].std()),
+                "efold_s": 1.0 / growth, "ad_mean_last_half_rev": float(tangent[last].mean()),
+                "fd_mean_last_half_rev": float(fd[last].mean()),
+                "angle_std_last_half_rev_deg": float(a[last].std()),
                 "ad_wall_s": ad_s})
 
 
