@@ -6,15 +6,15 @@ revolutions; at every save (1/20 revolution) the surface angle's derivative with
 log I_0 by forward mode (one ``jax.jvp`` through the run) and by central differences of
 +-``--step`` in log I_0 (two more runs). The flow itself becomes steady within a revolution
 (the angle's spread over the last half revolution is printed). With the exact derivatives of
-the step map (``--vapour-fill 0``) the tangent grows exponentially from ~1.4 s, in the
-remap's near-empty "vapour" cells and nodes first, then through the surface into the bed;
-with the default ``GranularMechanics.vapour_fill`` (their derivatives cut, the flow
+the step map (the default) the tangent grows exponentially from ~1.4 s, in the remap's
+near-empty "vapour" cells and nodes first, then through the surface into the bed; with
+``--vapour-fill 1e-4`` (``GranularMechanics.vapour_fill``: their derivatives cut, the flow
 unchanged) it stays bounded. The e-folding time is fitted to log |tangent| over the second
 half of the run (negative: no growth); the means of both derivatives over the last half
 revolution are printed.
 
 Run:  python experiments/g3_tangent_growth.py [--quick] [--out DIR] [--dx 2e-3] [--revs 1]
-          [--step 0.02] [--vapour-fill 0]
+          [--step 0.02] [--vapour-fill 1e-4]
 (--quick: dx 5 mm, 0.5 revolution). Writes DIR/g3/result.json; prints one row per save
 (t, angle, AD, FD) and, last, one JSON line.
 """
@@ -41,8 +41,8 @@ def extra(p):
     p.add_argument("--revs", type=float, default=1.0, help="revolutions from rest")
     p.add_argument("--step", type=float, default=0.02, help="central-difference step in log I_0")
     p.add_argument("--vapour-fill", type=float, default=None,
-                   help="GranularMechanics.vapour_fill [-] (default: the scene's, 1e-3; 0: the exact "
-                        "derivatives, which grow)")
+                   help="GranularMechanics.vapour_fill [-] (default: the scene's, 0, the exact "
+                        "derivatives, which grow; 1e-4 cuts the vapour's)")
 
 
 def main():

@@ -137,7 +137,10 @@ class GranularMechanics(Motion):
             the bit); the derivatives are those of a flow whose vapour does not respond, so
             they miss what moves through it (the fill's derivative is not conserved there):
             with 1e-4 the tangent of a revolution stays bounded and follows central
-            differences (the G3 row, docs/theory.md section 10.1); 0: the exact derivatives.
+            differences (the G3 row, docs/theory.md section 10.1). Default 0, the exact
+            derivatives: through a few thousand steps (G1, 5 mm) they agree with central
+            differences to ~5e-4, and the cut at 1e-4 makes that 2e-3 to 2e-2; set it for
+            derivatives of runs longer than about a second at 2 mm.
     """
 
     bodies: tuple = ()
@@ -160,7 +163,7 @@ class GranularMechanics(Motion):
     approach_width: float = 0.0
     slip_width: float = 0.0
     loose_width: float = 0.0
-    vapour_fill: float = 1e-4
+    vapour_fill: float = 0.0
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
