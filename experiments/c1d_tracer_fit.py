@@ -32,10 +32,10 @@ noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_
 I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
 start at the DEM's floor.
 
-Measured (full run, 2 cores, ~5 min; the README's table; the default material): floor M =
-0.11 / 0.15 / 0.23 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the
-colours; chi = 0.18, RMSE 0.034; l_seg = 1.06 mm, RMSE 0.034. The soft loss is flat to its noise near the
-optimum (the rejections and bin selections that flip with chi make it piecewise smooth):
+Measured (full run, 2 cores, ~6 min; the README's table; the default material): floor M =
+0.11 / 0.20 / 0.33 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the
+colours; chi = 0.124, RMSE 0.032; l_seg = 0.72 mm, RMSE 0.028. The soft loss is flat to its
+noise near the optimum (the rejections and bin selections that flip with chi make it piecewise smooth):
 the scan brackets the minimum, Adam refines it.
 
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file FILE]
