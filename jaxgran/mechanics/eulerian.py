@@ -91,7 +91,6 @@ def _close(x, grid: Grid):
     return x
 
 
-@jax.named_call
 def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
     """Nodal velocity ``mom / mass``, 0 at nodes with no more than ``tiny`` [kg] of mass; with
     ``vapour_fill`` > 0 [-] its derivative is scaled by :func:`vapour_weight` of the node's
@@ -103,6 +102,7 @@ def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
     return v
 
 
+@jax.named_call
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
                field_limiter: str | None = None, vapour_fill: float = 0.0):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
