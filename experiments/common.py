@@ -137,6 +137,13 @@ BULK_SOLID_FRACTION = 0.62  # the DEM README's continuum density: 0.62 x 1500 kg
 DEM_FILL = {"drum40": 0.3749835418038182, "seg40": 0.395084485407066}
 
 
+def fill_of(grains, radius: float, depth: float) -> float:
+    """The fill [-] of a drum of ``radius`` [m] whose slab of ``depth`` [m] holds ``grains``,
+    pairs (count, diameter [m]), at the bulk solid fraction 0.62."""
+    volume = sum(n * math.pi * d**3 / 6.0 for n, d in grains)
+    return volume / (BULK_SOLID_FRACTION * math.pi * radius**2 * depth)
+
+
 def dem_fill(case: str) -> float:
     """The continuum fill [-] that holds the DEM case's mass at the bulk density its README
     prescribes: particle volume / (0.62 pi R^2 Lz). The DEM cuts its bed at the chord of its
@@ -153,8 +160,7 @@ def dem_fill(case: str) -> float:
         sizes = ((s["n_small"], s["dp"]), (s["n_large"], s["dp2"]))
     else:
         sizes = ((s["particle_count"], s["particle_diameter_m"]),)
-    volume = sum(n * math.pi * d**3 / 6.0 for n, d in sizes)
-    return volume / (BULK_SOLID_FRACTION * math.pi * s["R"] ** 2 * s["Lz"])
+    return fill_of(sizes, s["R"], s["Lz"])
 
 
 def colour_left(state, grid):

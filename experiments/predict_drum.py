@@ -36,7 +36,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import PRECISION  # noqa: E402  (switches on x64)
+from common import BULK_SOLID_FRACTION, PRECISION, fill_of  # noqa: E402  (switches on x64)
 
 import jaxgran as jg  # noqa: E402
 from jaxgran.analysis.tracers import binned_mixing_index  # noqa: E402
@@ -45,7 +45,7 @@ from jaxgran.mechanics.lagrangian import stable_dt  # noqa: E402
 from jaxgran.transport import tracer_mixing as tm  # noqa: E402
 
 CALIBRATION = Path(__file__).resolve().parent / "calibrated_params.json"
-E, SOLID_FRACTION = 1e5, 0.62  # [Pa], the stiffness for every case; the DEM beds' solid fraction [-]
+E = 1e5  # [Pa], the stiffness for every case
 TRACER_DT, PER_SAVE = 0.01, 5  # [s], steps per save
 
 
@@ -71,19 +71,17 @@ def frozen(diameter, fill, rpm, params, numerical):
 
 def mass_fill(n, diameter, depth, d, large=None):
     """The fill [-] of a drum of ``diameter`` [m] holding ``n`` grains of ``d`` [m] in a slab of
-    ``depth`` [m] at solid fraction 0.62; with ``large`` [m], ``n`` small and large grains in
-    equal total volume (the --seg mixture)."""
+    ``depth`` [m] at solid fraction 0.62 (``common.fill_of``); with ``large`` [m], ``n`` small
+    and large grains in equal total volume (the --seg mixture: n_large = n_small (d / large)^3)."""
     if large is None:
-        volume = n * np.pi / 6 * d**3
-    else:  # n_large = n_small (d / large)^3: the two sizes hold the same volume
-        n_small = n / (1.0 + (d / large) ** 3)
-        volume = 2 * n_small * np.pi / 6 * d**3
-    return float(volume / (SOLID_FRACTION * np.pi * (diameter / 2) ** 2 * depth))
+        return fill_of(((n, d),), diameter / 2, depth)
+    n_small = n / (1.0 + (d / large) ** 3)
+    return fill_of(((n_small, d), (n - n_small, large)), diameter / 2, depth)
 
 
 def grains(flow, d, depth):
     """How many grains of diameter ``d`` [m] a slab of ``depth`` [m] holds over the bed."""
-    return int(round(tm.bed_area(flow) * depth * SOLID_FRACTION / (np.pi / 6 * d**3)))
+    return int(round(tm.bed_area(flow) * depth * BULK_SOLID_FRACTION / (np.pi / 6 * d**3)))
 
 
 def mixing_curve(flow, period, params, d_p, depth, bin_side, revs, seed=0):

@@ -201,6 +201,12 @@ def test_the_dem_fill_holds_the_dem_mass_at_the_bulk_density():
 
     by_hand = 2136 * math.pi * 0.002**3 / 6 / (0.62 * math.pi * 0.035**2 * 0.01)
     assert abs(DEM_FILL["drum40"] - by_hand) < 1e-12
+    from predict_drum import mass_fill  # predict_drum.py --grains: the same rule
+
+    assert abs(mass_fill(2136, 0.07, 0.01, 2e-3) - by_hand) < 1e-12
+    # --seg: 900 grains are 800 of 2 mm and 100 of 4 mm, equal volumes
+    assert abs(mass_fill(900, 0.07, 0.01, 2e-3, 4e-3) - 2 * 800 * math.pi * 0.002**3 / 6
+               / (0.62 * math.pi * 0.035**2 * 0.01)) < 1e-12
     if not (shared_dir() / "dem" / "seg40").is_dir():
         pytest.skip("shared/dem not present")
     for case in ("drum40", "seg40"):
