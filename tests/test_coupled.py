@@ -272,7 +272,8 @@ def test_mu_i_drum_gradients_are_finite(precision):
 
 def test_drum_regression_band_at_5mm():
     """The drum40 set-up at dx = 5 mm, E = 1e5 Pa, phi = 25 deg, one revolution from rest
-    (``python experiments/b1_convergence.py --quick``: 31.4 deg, 13.6 mm, 0.087 m/s, 0.91),
+    (``python experiments/b1_convergence.py --quick``: 27.6 deg, 11.0 mm, 0.163 m/s, 0.98; with
+    the superbee free surface before THINC it was 31.4 deg, 13.6 mm, 0.087 m/s, 0.91),
     measured as the DEM README defines it, stays inside bands of +-1 deg, +-15 % and +-0.05:
     a change of the flow solver that moves the drum beyond them must say so."""
     import sys
@@ -282,10 +283,10 @@ def test_drum_regression_band_at_5mm():
     from b1_fidelity_probe import probe
 
     r = probe(5e-3, 1e5, 1.0, 25.0, 0.3)
-    assert abs(r["angle_deg"] - 31.4) <= 1.0, r["angle_deg"]
-    assert abs(r["layer_m"] / 13.6e-3 - 1) <= 0.15, r["layer_m"]
-    assert abs(r["u_top_m_s"] / 0.087 - 1) <= 0.15, r["u_top_m_s"]
-    assert abs(r["bed_rotation_ratio"] - 0.91) <= 0.05, r["bed_rotation_ratio"]
+    assert abs(r["angle_deg"] - 27.6) <= 1.0, r["angle_deg"]
+    assert abs(r["layer_m"] / 11.0e-3 - 1) <= 0.15, r["layer_m"]
+    assert abs(r["u_top_m_s"] / 0.163 - 1) <= 0.15, r["u_top_m_s"]
+    assert abs(r["bed_rotation_ratio"] - 0.98) <= 0.05, r["bed_rotation_ratio"]
     assert r["mass_error"] <= 1e-12
 
 

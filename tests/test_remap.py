@@ -98,3 +98,92 @@ def test_no_flux_through_bodies():
                                dilatation=False, max_substeps=64)
     assert float(e[8, 8]) == 0.0
     np.testing.assert_allclose(jnp.sum(e * c[0]), jnp.sum(evf * conc[0]), rtol=1e-14)
+
+
+def _profile_mean(a, beta, nu):
+    """Mean over [1 - nu, 1] of the rising tanh step of cell mean ``a``, by bisection for its
+    centre and a 2e5-point midpoint rule (the reference for the closed form)."""
+    xi = (np.arange(200000) + 0.5) / 200000
+    lo_c, hi_c = -50.0, 50.0
+    for _ in range(200):
+        c = 0.5 * (lo_c + hi_c)
+        mean = np.mean(0.5 * (1 + np.tanh(beta * (xi - c))))
+        lo_c, hi_c = (c, hi_c) if mean > a else (lo_c, c)
+    slab = 1 - nu + nu * xi
+    return np.mean(0.5 * (1 + np.tanh(beta * (slab - c))))
+
+
+@pytest.mark.parametrize("beta", [0.5, 3.5, 10.0])
+def test_thinc_slab_mean_against_quadrature(beta):
+    """The closed-form slab mean of the THINC step equals quadrature of the profile; over the
+    whole cell (nu = 1) it is the cell mean itself, as nu -> 0 the profile's face value."""
+    with jax.enable_x64(True):
+        for a in (0.02, 0.3, 0.5, 0.77, 0.98):
+            for nu in (1e-9, 1e-3, 0.25, 1.0):
+                got = float(advection._tanh_slab_mean(jnp.float64(a), beta, jnp.float64(nu)))
+                np.testing.assert_allclose(got, _profile_mean(a, beta, nu), rtol=0, atol=2e-9)
+            np.testing.assert_allclose(float(advection._tanh_slab_mean(jnp.float64(a), beta, 1.0)), a,
+                                       rtol=0, atol=1e-13)
+
+
+def _translate_step(thinc, courant, cells=20.0, n=64):
+    """A 1D step (1 on a third of a periodic line) carried ``cells`` cells by ``advection.sweep``."""
+    g = Grid((n,), 1.0, periodic=(True,))
+    e0 = jnp.asarray((np.arange(n) < n // 3).astype(float))
+    cr = jnp.full(n + 1, courant)
+    conc = jnp.zeros((1, n))
+
+    def step(e, _):
+        e, _, _ = advection.sweep(e, conc, cr, None, None, g, 0, "superbee", False, thinc=thinc)
+        return e, None
+
+    return np.asarray(jax.jit(lambda e: jax.lax.scan(step, e, None, int(round(cells / courant)))[0])(e0)), e0
+
+
+@pytest.mark.parametrize("courant", [0.3, 0.01])
+def test_thinc_keeps_a_carried_step_within_two_cells(courant):
+    """Carried 20 cells, a step stays bounded and conserved; with THINC each of its two fronts
+    holds at most 2 cells between 1e-3 and 1 - 1e-3, where superbee spreads it over more."""
+    with jax.enable_x64(True):
+        width = {}
+        for thinc in (0.0, 3.5):
+            e, e0 = _translate_step(thinc, courant)
+            assert e.min() >= -1e-15 and e.max() <= 1 + 1e-15
+            np.testing.assert_allclose(e.sum(), float(e0.sum()), rtol=1e-13)
+            width[thinc] = int(((e > 1e-3) & (e < 1 - 1e-3)).sum())
+        assert width[3.5] <= 4 < width[0.0], width
+
+
+def test_thinc_sharpens_an_inclined_front_and_stays_differentiable():
+    """A plane front at 29 deg to the x axis carried diagonally across a periodic square in
+    float64: THINC holds fewer partly filled cells than superbee, within [0, 1], mass to
+    round-off; its derivative with respect to the flow speed is finite and matches central
+    differences."""
+    with jax.enable_x64(True):
+        n = 48
+        g = Grid((n, n), 1.0 / n, periodic=(True, True))
+        x = (np.arange(n) + 0.5) / n
+        X, Y = np.meshgrid(x, x, indexing="ij")
+        e0 = jnp.asarray((np.abs(Y - 0.5 - 0.55 * (X - 0.5) * (np.abs(X - 0.5) < 0.4)) < 0.2).astype(float))
+        conc = jnp.zeros((1, n, n))
+
+        def run(thinc, speed, steps=400):
+            def step(e, _):
+                e, _, _ = advection.sweep(e, conc, jnp.full((n + 1, n), speed), None, None, g, 0,
+                                          "superbee", False, thinc=thinc)
+                e, _, _ = advection.sweep(e, conc, jnp.full((n, n + 1), 0.4 * speed), None, None, g, 1,
+                                          "superbee", False, thinc=thinc)
+                return e, None
+            return jax.lax.scan(step, e0, None, steps)[0]
+
+        partial = {}
+        for thinc in (0.0, 3.5):
+            e = np.asarray(jax.jit(run, static_argnums=0)(thinc, 0.1))
+            assert e.min() >= -1e-15 and e.max() <= 1 + 1e-15
+            np.testing.assert_allclose(e.sum(), float(e0.sum()), rtol=1e-13)
+            partial[thinc] = int(((e > 1e-3) & (e < 1 - 1e-3)).sum())
+        assert partial[3.5] < 0.7 * partial[0.0], partial
+        loss = jax.jit(lambda s: jnp.sum(run(3.5, s, 40) ** 2))
+        grad = float(jax.grad(loss)(0.1))
+        fd = (float(loss(0.1 + 1e-6)) - float(loss(0.1 - 1e-6))) / 2e-6
+        assert np.isfinite(grad) and abs(grad - fd) <= 1e-5 * abs(fd), (grad, fd)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .errors import require
+from .errors import is_number, require
 
 LIMITERS = ("upwind", "minmod", "vanleer", "mc", "superbee")
 SPLITTINGS = ("lie", "strang")
@@ -21,6 +21,9 @@ class Scheme:
     Args:
         limiter: convection scheme: ``"upwind"`` (first order) or a MUSCL limiter
             (``"minmod"``, ``"vanleer"``, ``"mc"``, ``"superbee"``; second order away from extrema).
+        thinc: steepness beta [-] of the THINC reconstruction of the volume fraction in the
+            cells a material interface crosses (``jaxgran.transport.advection.interface_face_values``;
+            Xiao et al. 2005 use 3.5); 0: the limiter everywhere. Other fields keep the limiter.
         cfl: largest Courant number of one directional convection sweep [-].
         dilatation: add the Weymouth & Yue (2010) dilatation term in each directional sweep, so
             that a discretely divergence-free flow keeps full cells exactly full.
@@ -38,6 +41,7 @@ class Scheme:
     """
 
     limiter: str = "vanleer"
+    thinc: float = 0.0
     cfl: float = 0.25
     dilatation: bool = True
     diffusion_safety: float = 0.9
@@ -49,6 +53,8 @@ class Scheme:
 
     def __post_init__(self):
         require(self.limiter in LIMITERS, "scheme.limiter", self.limiter, f"one of {LIMITERS}")
+        require(is_number(self.thinc) and (self.thinc == 0 or 0.5 <= self.thinc <= 20),
+                "scheme.thinc", self.thinc, "0 (off) or 0.5 <= thinc <= 20 [-]")
         require(0 < self.cfl <= 0.5, "scheme.cfl", self.cfl, "0 < cfl <= 0.5 [-]")
         require(0 < self.diffusion_safety <= 1, "scheme.diffusion_safety", self.diffusion_safety,
                 "0 < diffusion_safety <= 1 [-]")

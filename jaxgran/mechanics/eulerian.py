@@ -104,7 +104,7 @@ def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
 
 @jax.named_call
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
-               field_limiter: str | None = None, vapour_fill: float = 0.0):
+               field_limiter: str | None = None, vapour_fill: float = 0.0, thinc: float = 0.0):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
@@ -113,7 +113,8 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             rho: material density [kg/m^3] (uniform); limiter: for evf (the material interface);
             field_limiter: for the cell fields and the nodal velocity (default ``limiter``);
             vapour_fill: nodes holding less than about this share of a full node [-] carry
-            no derivative of their velocity (:func:`_velocity`; 0: exact derivatives).
+            no derivative of their velocity (:func:`_velocity`; 0: exact derivatives);
+            thinc: steepness of evf's THINC face values (``advection.sweep``; 0: the limiter).
     Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
     fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
@@ -133,7 +134,8 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             for a in order:
                 courant = face_u[a] * (dt / grid.dx) * stencils.wall_mask(grid, a, evf_.dtype)
                 evf_, fields_, vol_flux = remap.sweep(evf_, fields_, courant, None, None, grid, a,
-                                                      limiter, dilatation=False, field_limiter=fl)
+                                                      limiter, dilatation=False, field_limiter=fl,
+                                                      thinc=thinc)
                 fluxes[a] = vol_flux
                 mass_flux = rho * grid.cell_volume * dual_flux(vol_flux, grid, a)
                 dual_cr = dual_flux(courant, grid, a)

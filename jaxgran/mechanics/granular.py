@@ -329,7 +329,7 @@ class GranularMechanics(Motion):
     def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
         """The Eulerian phase: material, stress, plastic strain, the concentrations (every step,
         or sub-cycled: :meth:`_subcycle`) and momentum back to the grid over ``dt`` [s]
-        (``scheme.limiter`` for the material fraction).
+        (``scheme.limiter`` and ``scheme.thinc`` for the material fraction).
         Returns (State, Courant ratio to ``scheme.cfl``)."""
         limiter, cfl = scheme.limiter, scheme.cfl
         flow = state.mechanics
@@ -338,7 +338,7 @@ class GranularMechanics(Motion):
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                             limiter=limiter, field_limiter=self.field_limiter,
-                                            vapour_fill=self.vapour_fill)
+                                            vapour_fill=self.vapour_fill, thinc=scheme.thinc)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)

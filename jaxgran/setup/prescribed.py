@@ -44,7 +44,8 @@ class PrescribedMotion(Motion):
     def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
         evf, conc, ratio = convection(state.evf, state.conc, kin, grid, dt, state.step,
                                       limiter=scheme.limiter, cfl=scheme.cfl,
-                                      dilatation=scheme.dilatation, max_substeps=scheme.max_substeps)
+                                      dilatation=scheme.dilatation, max_substeps=scheme.max_substeps,
+                                      thinc=scheme.thinc)
         return dataclasses.replace(state, evf=evf, conc=conc), ratio
 
 

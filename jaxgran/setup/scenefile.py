@@ -192,6 +192,8 @@ RUN_KEYS = {
 
 SCHEME_KEYS = {
     "limiter": Key("str", "-", f"convection limiter, one of {', '.join(LIMITERS)}"),
+    "thinc": Key("float", "-", "steepness of the THINC interface reconstruction of the volume "
+                 "fraction, 0 (off) or [0.5, 20]"),
     "cfl": Key("float", "-", "largest Courant number of one directional sweep, (0, 0.5]"),
     "dilatation": Key("bool", "-", "Weymouth & Yue (2010) dilatation term in each sweep"),
     "diffusion_safety": Key("float", "-", "fraction of the explicit diffusion/percolation limit"),

@@ -86,6 +86,16 @@ def _scheme(scheme, **kw):
     return scheme if scheme is not None else Scheme(**kw)
 
 
+FLOW_THINC = 3.5
+"""Steepness of the THINC free surface of the flow scenes (Xiao et al. 2005's value)."""
+
+
+def _flow_scheme(scheme):
+    """The flow scenes' default: superbee for the fields the remap carries, THINC (steepness
+    :data:`FLOW_THINC`) for the material fraction (see :func:`drum`)."""
+    return _scheme(scheme, limiter="superbee", thinc=FLOW_THINC)
+
+
 def pulse(dim: int = 1, dx: float = 0.02, half_width: float = 1.0, t0: float = 10.0,
           dt: float = 0.5, scheme: Scheme | None = None, precision: str = "float32") -> Scene:
     """A1: Gaussian pulse diffusing in a box [-half_width, half_width]^dim [m] with zero-flux
@@ -232,10 +242,14 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
     ``"random"`` one).
 
-    The default remap limiter is superbee: at the flow step's Courant numbers (~1e-3) a less
-    compressive limiter smears the free surface over several cells within a revolution, and
-    the smeared, partly filled cells carry stress like a dense bed (a load-bearing halo that
-    lifts the bed off the wall and stops it from rolling)."""
+    The default remap carries the fields with superbee and the material fraction with THINC
+    (:func:`_flow_scheme`): at the flow step's Courant numbers (~1e-3) a less compressive
+    limiter smears the free surface over several cells within a revolution, and the smeared,
+    partly filled cells carry stress like a dense bed (a load-bearing halo that lifts the bed
+    off the wall and stops it from rolling); superbee alone still holds the rolling drum's
+    surface as a steady front three cells wide, whose partly filled cells drag the flowing
+    layer (a mesh-dependent skin: the top speed rose 16 % from dx = 2 to 1.5 mm), where THINC
+    holds it within one to two cells (docs/theory.md)."""
     require(shape in DRUM_SHAPES, "shape", shape, f"one of {DRUM_SHAPES}")
     require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
             "0 < aspect <= 1 [-] (1 for a circle)")
@@ -253,7 +267,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     else:
         bed = ShapedBed(interior, (0.0, 0.0), split, seed=seed)
     return Scene("drum", grid, flow, bed, tuple(effects), dt or _flow_dt(dx, safety, params),
-                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+                 _flow_scheme(scheme), up_axis=1, precision=precision)
 
 
 def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0.12,
@@ -275,7 +289,7 @@ def column_collapse(width: float = 0.02, height: float = 0.04, length: float = 0
     initial = Region(Box((-1.0, 0.0), (width, height)), split_axis=1, split_at=0.5 * height)
     return Scene("column_collapse", grid, flow, initial, ("mechanics", "convection"),
                  dt or _flow_dt(dx, safety),
-                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+                 _flow_scheme(scheme), up_axis=1, precision=precision)
 
 
 def shear_cell(height: float = 0.02, length: float = 0.02, dx: float = 1e-3, wall_speed: float = 0.66,
@@ -306,7 +320,7 @@ def shear_cell(height: float = 0.02, length: float = 0.02, dx: float = 1e-3, wal
                              body_contact="stick", confining_pressure=pressure)
     initial = Region(Box((wide[0], 0.0), (wide[1], height)), split_axis=1, split_at=0.5 * height)
     return Scene("shear_cell", grid, flow, initial, tuple(effects), dt or _flow_dt(dx, safety, params),
-                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+                 _flow_scheme(scheme), up_axis=1, precision=precision)
 
 
 def axial_drum(length: float = 0.2, dx: float = 1e-3, split_at: float = 0.0, dt: float = 0.1,
@@ -349,7 +363,7 @@ def silo(width: float = 0.06, height: float = 0.12, fill_height: float = 0.1, dx
                         damping=damping, geostatic=False)
     initial = Region(Box((0.0, 0.0), (width, fill_height)), split_axis=1, split_at=0.5 * fill_height)
     return Scene("silo", grid, flow, initial, ("mechanics", "convection"), dt or _flow_dt(dx, safety),
-                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+                 _flow_scheme(scheme), up_axis=1, precision=precision)
 
 
 def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness: float = 0.01,
@@ -382,4 +396,4 @@ def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness
     initial = Region(region, split_axis=0, split_at=0.0)
     return Scene("two_blade_mixer", grid, flow, initial, ("mechanics", "convection"),
                  dt or _flow_dt(dx, safety),
-                 _scheme(scheme, limiter="superbee"), up_axis=1, precision=precision)
+                 _flow_scheme(scheme), up_axis=1, precision=precision)

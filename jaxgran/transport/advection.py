@@ -11,6 +11,11 @@ principle (no over- or undershoot, no clipping) and both totals are conserved to
 With ``dilatation=True`` each sweep adds the term of Weymouth & Yue (2010, eq. 12), with the
 cell indicator ``evf > 1/2`` frozen over the step, which cancels over the sweeps of a discretely
 divergence-free flow and keeps full cells exactly full.
+
+With ``thinc > 0`` the volume fraction's face values in the cells an interface crosses come from
+the THINC reconstruction (Xiao, Honma & Kono 2005, Int. J. Numer. Meth. Fluids 48, 1023): a
+tanh step inside the upwind cell with the cell's mean, whose mean over the slab that leaves is
+the face value (:func:`interface_face_values`); elsewhere the limiter's.
 """
 
 from __future__ import annotations
@@ -65,17 +70,97 @@ def face_values(q, courant, grid, axis: int, limiter: str):
     return up + 0.5 * (1.0 - jnp.abs(courant)) * slope
 
 
+def _tanh_slab_mean(a, beta, nu):
+    """Mean over the slab ``[1 - nu, 1]`` of the rising step ``(1 + tanh(beta (xi - xi0))) / 2``
+    on the unit cell ``xi in [0, 1]`` whose mean over the cell is ``a`` (0 < a < 1): the share of
+    the cell's material in the part of width ``nu`` (0 <= nu <= 1) next to its high side.
+
+    The cell mean gives ``tanh(beta xi0) = (cosh beta - exp(beta (2 a - 1))) / sinh beta``, so
+    ``A = beta (1 - xi0) = beta (1 - a) + (log expm1(2 beta a) - log expm1(2 beta (1 - a))) / 2``
+    (the same, free of the cancellation in ``1 - tanh(beta xi0)`` near a = 0); with
+    ``d = beta nu`` the mean is ``1/2 + log(cosh A / cosh(A - d)) / (2 d)``. The log is taken
+    as ``log1p(2 sinh^2(d / 2) + tanh(A - d) sinh d)`` for d < 1 (no cancellation as d -> 0,
+    where the mean tends to the face value ``(1 + tanh A) / 2``) and as the difference of
+    ``log cosh x = |x| + log1p(exp(-2 |x|)) - log 2`` for d >= 1 (where the log1p argument
+    nears -1)."""
+    log_lo, log_hi = jnp.log(jnp.expm1(2.0 * beta * a)), jnp.log(jnp.expm1(2.0 * beta * (1.0 - a)))
+    big = beta * (1.0 - a) + 0.5 * (log_lo - log_hi)
+    d = beta * nu
+    pos = d > 0
+    d_ = jnp.where(pos, d, 1.0)
+    small = jnp.log1p(2.0 * jnp.sinh(0.5 * d_) ** 2 + jnp.tanh(big - d_) * jnp.sinh(d_))
+    large = _log_cosh(big) - _log_cosh(big - d_)
+    log_ratio = jnp.where(d_ < 1.0, small, large)
+    return jnp.where(pos, 0.5 + log_ratio / (2.0 * d_), 0.5 * (1.0 + jnp.tanh(big)))
+
+
+def _log_cosh(x):
+    ax = jnp.abs(x)
+    return ax + jnp.log1p(jnp.exp(-2.0 * ax)) - jnp.log(2.0)
+
+
+def interface_normal_share(q, grid, axis: int):
+    """``|n_axis|`` [-] of the unit normal ``grad q / |grad q|`` per cell (central differences;
+    0 where the gradient vanishes)."""
+    grads = []
+    for b in range(grid.dim):
+        lo, hi = stencils.face_neighbours(q, grid, b)
+        g = hi - lo
+        n = grid.shape[b]
+        grads.append(stencils.take(g, grid, b, 0, n) + stencils.take(g, grid, b, 1, n))
+    sq = sum(g * g for g in grads)
+    has = sq > 0
+    return jnp.where(has, jnp.abs(grads[axis]) / jnp.sqrt(jnp.where(has, sq, 1.0)), 0.0)
+
+
+def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float):
+    """Face values of a volume fraction ``q`` normal to ``axis`` with the THINC reconstruction
+    where an interface crosses the upwind cell, ``limiter``'s (:func:`face_values`) elsewhere.
+
+    Where the upwind cell's value lies strictly between those of its upstream and downstream
+    neighbours (a monotone step from ``lo`` to ``hi``), it is reconstructed as
+    ``lo + (hi - lo) H`` with ``H`` a tanh step of steepness ``beta |n_axis|`` (``n`` the
+    interface normal, :func:`interface_normal_share`: the steepness a plane tanh front of
+    steepness ``beta`` along its normal has along the axis) and the cell's mean; the face value
+    is its mean over the slab of width ``|courant|`` that crosses the face
+    (:func:`_tanh_slab_mean`). It lies in ``[lo, hi]``, so the sweep stays bounded by the
+    neighbours for ``|courant| <= 1/2``, and it keeps a front one to two cells wide at any
+    Courant number, where a TVD limiter lets a front that the flow keeps in place (a free
+    surface with the material flowing along it) spread over several cells.
+    """
+    left2, left, right, right2 = stencils.face_neighbours(q, grid, axis, width=2)
+    pos = courant >= 0
+    up, down, upup = jnp.where(pos, left, right), jnp.where(pos, right, left), jnp.where(pos, left2, right2)
+    tvd = up + 0.5 * (1.0 - jnp.abs(courant)) * limited_slope(up - upup, down - up, limiter)
+    lo, hi = jnp.minimum(upup, down), jnp.maximum(upup, down)
+    span = hi - lo
+    band = 1e3 * jnp.finfo(q.dtype).eps
+    inside = (up - upup) * (down - up) > 0
+    a = jnp.where(inside, (up - lo) / jnp.where(inside, span, 1.0), 0.5)
+    use = inside & (a > band) & (a < 1.0 - band)
+    rising = down > upup
+    a = jnp.clip(jnp.where(rising, a, 1.0 - a), band, 1.0 - band)
+    n_lo, n_hi = stencils.face_neighbours(interface_normal_share(q, grid, axis), grid, axis)
+    steep = jnp.maximum(beta * jnp.where(pos, n_lo, n_hi), 1e-2)
+    h = _tanh_slab_mean(a, steep, jnp.minimum(jnp.abs(courant), 1.0))
+    return jnp.where(use, lo + span * jnp.where(rising, h, 1.0 - h), tvd)
+
+
 def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool,
-          field_limiter: str | None = None):
+          field_limiter: str | None = None, thinc: float = 0.0):
     """One directional remap sweep of ``evf`` and ``conc`` by face Courant numbers ``courant``.
 
     ``conc`` may hold any per-material cell fields along its leading axis (concentrations,
     stress components, plastic strain): each rides on the material volume. ``full`` (evf > 1/2)
     and ``conc0`` are the indicator and fields frozen at the start of the step for the
-    dilatation term. ``field_limiter`` (default ``limiter``) limits the fields' face values.
+    dilatation term. ``field_limiter`` (default ``limiter``) limits the fields' face values;
+    ``thinc`` > 0 is the steepness of :func:`interface_face_values` for ``evf`` (0: the limiter).
     Returns the new (evf, conc, volume flux).
     """
-    vol_flux = courant * face_values(evf, courant, grid, axis, limiter)
+    if thinc > 0:
+        vol_flux = courant * interface_face_values(evf, courant, grid, axis, limiter, thinc)
+    else:
+        vol_flux = courant * face_values(evf, courant, grid, axis, limiter)
     spec_flux = vol_flux * face_values(conc, courant, grid, axis, field_limiter or limiter)
     evf_new = evf - stencils.divergence(vol_flux, grid, axis)
     spec_new = evf * conc - stencils.divergence(spec_flux, grid, axis)
@@ -94,12 +179,12 @@ def convection_dt(kin, grid, cfl: float):
 
 @jax.named_call
 def convection(evf, conc, kin, grid, dt, parity, *, limiter: str, cfl: float, dilatation: bool,
-               max_substeps: int):
+               max_substeps: int, thinc: float = 0.0):
     """Remap ``evf`` and ``conc`` over ``dt`` [s] by the face velocities of ``kin``.
 
     Sub-steps keep every sweep's Courant number below ``cfl``; sweep order alternates with the
     sub-step index plus ``parity`` (an int, e.g. the step counter). Faces of walls and of solid
-    cells carry no flux. Returns (evf, conc, substep_ratio).
+    cells carry no flux; ``thinc``: see :func:`sweep`. Returns (evf, conc, substep_ratio).
     """
     dtype = evf.dtype
     vel = [
@@ -119,7 +204,8 @@ def convection(evf, conc, kin, grid, dt, parity, *, limiter: str, cfl: float, di
             def go(ec):
                 e_, c_ = ec
                 for a in order:
-                    e_, c_, _ = sweep(e_, c_, courants[a], full, c0, grid, a, limiter, dilatation)
+                    e_, c_, _ = sweep(e_, c_, courants[a], full, c0, grid, a, limiter, dilatation,
+                                     thinc=thinc)
                 return e_, c_
             return go
 
