@@ -18,6 +18,7 @@ Run:  python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3] [--E 
           [--revs 2] [--phi 25] [--mu 0.3] [--stick] [--material mu_i] [--hourglass 0]
           [--bulk-viscosity 0] [--field-limiter vanleer] [--dt-factor 0.316]
           [--approach-width 0] [--slip-width 0] [--loose-width 0] [--saves-per-rev 80] [--fill 0.4]
+          [--thinc 3.5]
 Prints a table (under each row: how the bed more than 15 mm below the surface turns,
 b1_drum.passive_bed) and, last, one JSON line with every row.
 """
@@ -54,18 +55,21 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
         stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
         hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
-        slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80, fill: float = 0.4):
+        slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80, fill: float = 0.4,
+        thinc: float = jg.scenes.FLOW_THINC):
     """One drum run of ``revs`` revolutions: (row of the table, b1_drum.flow_measures' dict with
     the mean fields of the last half revolution). ``material_params``: Params fields of the material set
     beside phi (e.g. mu(I)'s mu_s, I_0). The numerical knobs (hourglass, bulk viscosity, field
     limiter, a step ``dt_factor`` times the default, the smoothing widths of contact [m/s^2]
-    and loose fill [-]; 0: the sharp switches, the default) are there to show what each
-    changes, never to fit the DEM."""
+    and loose fill [-]; 0: the sharp switches, the default; ``thinc``, the steepness of the free
+    surface's THINC reconstruction, 0 for the superbee-only surface of the rows measured before
+    THINC) are there to show what each changes, never to fit the DEM."""
     import dataclasses
 
     params = jg.Params(phi=phi, rpm=rpm, E=E, mu=mu, rho=930.0, fill=fill).replace(**(material_params or {}))
     scene = jg.scenes.drum(dx=dx, effects=("mechanics", "convection"), precision="float64", params=params,
-                           material=material, hourglass=hourglass)
+                           material=material, hourglass=hourglass,
+                           scheme=jg.Scheme(limiter="superbee", thinc=thinc))
     scene = dataclasses.replace(scene, dt=scene.dt * dt_factor, motion=dataclasses.replace(
         scene.motion, bulk_viscosity=bulk_viscosity, field_limiter=field_limiter,
         approach_width=approach_width, slip_width=slip_width, loose_width=loose_width))
@@ -87,7 +91,7 @@ def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15
             "staircase_contact": staircase, "material": material, "hourglass": hourglass,
             "bulk_viscosity": bulk_viscosity, "field_limiter": field_limiter, "dt_factor": dt_factor,
             "approach_width": approach_width, "slip_width": slip_width, "loose_width": loose_width,
-            "dt_s": scene.dt, "saves_per_rev": saves_per_rev,
+            "dt_s": scene.dt, "saves_per_rev": saves_per_rev, "thinc": thinc,
             "angle_deg": fm["angle_deg"], "angle_std_deg": fm["angle_std_deg"],
             "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
             "bed_rotation_ratio": fm["bed_rotation_ratio"],
@@ -158,6 +162,8 @@ def main(argv=None):
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
     ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
     ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
+    ap.add_argument("--thinc", type=float, default=jg.scenes.FLOW_THINC,
+                    help="THINC steepness of the free surface (0: superbee only, the rows before THINC)")
     ap.add_argument("--fill", type=float, default=0.4,
                     help="filled fraction [-]: 0.4, drum40's chord (b1_convergence's rows); 0.375 holds "
                          "drum40's mass at 930 kg/m^3 (common.dem_fill, what b1c fits at)")
@@ -187,7 +193,8 @@ def main(argv=None):
                       hourglass=a.hourglass, bulk_viscosity=a.bulk_viscosity,
                       field_limiter=a.field_limiter, dt_factor=a.dt_factor,
                       approach_width=a.approach_width, slip_width=a.slip_width, loose_width=a.loose_width,
-                      material_params=material_params or None, saves_per_rev=a.saves_per_rev, fill=a.fill)
+                      material_params=material_params or None, saves_per_rev=a.saves_per_rev, fill=a.fill,
+                      thinc=a.thinc)
             rows.append(r)
             print(f"{dx * 1e3:6.1f} {E:7.0e} {r['angle_deg']:6.1f} {r['angle_std_deg']:4.1f} "
                   f"{r['layer_m'] * 1e3:9.1f} {r['u_top_m_s']:6.3f} {r['bed_rotation_ratio']:9.2f} "

@@ -293,9 +293,10 @@ def test_drum_regression_band_at_5mm():
 @pytest.mark.heavy
 def test_converged_drum_regression_band():
     """The converged setting (mu(I) with Jop et al.'s glass beads at dx = d_p = 2 mm, E = 1e5 Pa,
-    2 revolutions from rest: the row of ``python experiments/b1_convergence.py``, 28.2 deg,
-    11.9 mm, 0.133 m/s, bed ratio 0.96, measured as the DEM README defines them; the flow the
-    calibration pipeline fits through) stays inside +-1 deg, +-15 % and +-0.05."""
+    2 revolutions from rest: the row of ``python experiments/b1_convergence.py --dx 2e-3 --E 1e5
+    --E-coarsest --materials mu_i``, 27.0 deg, 10.7 mm, 0.177 m/s, bed ratio 1.00 with the THINC
+    free surface (28.2, 11.9, 0.133, 0.96 before it), measured as the DEM README defines them)
+    stays inside +-1 deg, +-15 % and +-0.05."""
     import sys
     from pathlib import Path
 
@@ -303,8 +304,8 @@ def test_converged_drum_regression_band():
     from b1_fidelity_probe import probe
 
     r = probe(2e-3, 1e5, 2.0, 25.0, 0.3, material="mu_i")
-    assert abs(r["angle_deg"] - 28.2) <= 1.0, r["angle_deg"]
-    assert abs(r["layer_m"] / 11.9e-3 - 1) <= 0.15, r["layer_m"]
-    assert abs(r["u_top_m_s"] / 0.133 - 1) <= 0.15, r["u_top_m_s"]
-    assert abs(r["bed_rotation_ratio"] - 0.96) <= 0.05, r["bed_rotation_ratio"]
+    assert abs(r["angle_deg"] - 27.0) <= 1.0, r["angle_deg"]
+    assert abs(r["layer_m"] / 10.7e-3 - 1) <= 0.15, r["layer_m"]
+    assert abs(r["u_top_m_s"] / 0.177 - 1) <= 0.15, r["u_top_m_s"]
+    assert abs(r["bed_rotation_ratio"] - 1.00) <= 0.05, r["bed_rotation_ratio"]
     assert r["mass_error"] <= 1e-12
