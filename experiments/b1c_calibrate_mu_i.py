@@ -1,15 +1,14 @@
 """B1c: the mu(I) material calibrated against drum40's flow (issue 11), at the converged
 numerical settings of b1_convergence.py.
 
-Numerical settings (fixed, not fitted): dx = 2 mm (= d_p; the angle moves 0.2 deg from 2 to
-1.5 mm and 0.5 deg from E = 1e5 to 1e6 Pa there), E = 1e5 Pa, dt 0.9 of its elastic limit,
-float64, the drum40 geometry (D = 0.07 m, 15 rpm, wall friction mu = 0.3, bulk density 930
+Numerical settings (fixed, not fitted): dx = 2 mm (= d_p), E = 1e5 Pa, dt 0.9 of its elastic
+limit, float64, the flow scenes' remap (superbee fields, THINC free surface), the drum40 geometry (D = 0.07 m, 15 rpm, wall friction mu = 0.3, bulk density 930
 kg/m^3, grains d_p = 2 mm of rho_s = 1500 kg/m^3), filled with drum40's mass at that density
 (``common.dem_fill``: 0.375; the DEM's 40 % chord holds a looser packing, docs/theory.md
 section 9). Material parameters fitted: mu_s and I_0 of mu(I) (mu_2 kept at Jop et al.'s
 0.643), from ``--start`` (default Jop et al.'s glass beads, 0.382 and 0.279;
-``mu_i_drum40_fill40.json`` is the earlier fit of the same targets but the velocity field at
-fill 0.4, the start of the installed fit).
+``mu_i_drum40_superbee.json``, the fit of the same targets made with the superbee-only free
+surface before THINC, is the start of the installed fit).
 
 Procedure: the drum spins up from rest for 1.5 revolutions with the starting parameters; every
 calibration run continues from that state (``jg.calibrate(initial_state=...)``) for one
@@ -30,8 +29,9 @@ b1_convergence row (angle, layer, top speed, bed rotation ratio, RMS velocity di
 next to the DEM's and the start's.
 
 Run:  python experiments/b1c_calibrate_mu_i.py [--quick] [--out DIR] [--start FILE] [--steps N]
---quick: dx 5 mm, 2 iterations (~2 min). Full: 10 iterations, ~28 min on two cores
-(``--start mu_i_drum40_fill40.json`` for the installed fit).
+--quick: dx 5 mm, 2 iterations (~2 min). Full: 10 iterations (``--start
+mu_i_drum40_superbee.json --steps 12`` for the installed fit: 71 min on two cores with other
+jobs).
 Writes DIR/b1c/result.json, calibrated.json (the fitted material; experiments/mu_i_drum40.json
 is a copy, c1d_tracer_fit.py's default flow material), history.json, fields.png (our and the
 DEM's velocity fields) and profile.png (the start's, the fit's and the DEM's profiles); prints
