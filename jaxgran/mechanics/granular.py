@@ -139,8 +139,11 @@ class GranularMechanics(Motion):
             with 1e-4 the tangent of a revolution stays bounded and follows central
             differences (the G3 row, docs/theory.md section 10.1). Default 0, the exact
             derivatives: through a few thousand steps (G1, 5 mm) they agree with central
-            differences to ~5e-4, and the cut at 1e-4 makes that 2e-3 to 2e-2; set it for
-            derivatives of runs longer than about a second at 2 mm.
+            differences to ~5e-4, and the cut at 1e-4 makes that 2e-3 to 2e-2. The growth was
+            measured with the superbee-only free surface (``Scheme.thinc = 0``); with the flow
+            scenes' THINC surface the exact tangent of a revolution at 2 mm stays bounded and
+            follows central differences (G3), so the cut is for ``thinc = 0`` runs longer than
+            about a second at 2 mm.
     """
 
     bodies: tuple = ()
