@@ -40,11 +40,18 @@ def central(f, x0, i, h):
     return float((f(x0 + e) - f(x0 - e)) / (2 * h))
 
 
-def subcycled_rows(steps: int) -> list[dict]:
-    """(a): jax.grad of the final segregation index in (chi, l_seg) and central differences."""
+def subcycled_rows(steps: int, thinc: float = 0.0) -> list[dict]:
+    """(a): jax.grad of the final segregation index in (chi, l_seg) and central differences.
+
+    ``thinc``: the flow's free-surface steepness. Default 0, the superbee surface this row was
+    measured and tested with (1e-4 relative): with the flow scenes' THINC surface (3.5) the chi
+    derivative of 2000 steps was 2.6e-4 from central differences (not yet understood; a
+    candidate is THINC's switch between its own and the limiter's face value, a jump that
+    central differences straddle)."""
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
     scene = jg.scenes.drum(dx=DX, effects=("mechanics", "convection", "diffusion", "percolation"), dt=dt,
-                           precision="float64", split="random")
+                           precision="float64", split="random",
+                           scheme=jg.Scheme(limiter="superbee", thinc=thinc))
     scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, conc_transport="subcycled"))
     t_end = steps * dt
 
