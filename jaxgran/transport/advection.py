@@ -131,7 +131,7 @@ def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float
     left2, left, right, right2 = stencils.face_neighbours(q, grid, axis, width=2)
     pos = courant >= 0
     up, down, upup = jnp.where(pos, left, right), jnp.where(pos, right, left), jnp.where(pos, left2, right2)
-    tvd = up + 0.5 * (1.0 - jnp.abs(courant)) * limited_slope(up - upup, down - up, limiter)
+    tvd = face_values(q, courant, grid, axis, limiter)
     lo, hi = jnp.minimum(upup, down), jnp.maximum(upup, down)
     span = hi - lo
     band = 1e3 * jnp.finfo(q.dtype).eps
