@@ -187,3 +187,24 @@ def test_thinc_sharpens_an_inclined_front_and_stays_differentiable():
         grad = float(jax.grad(loss)(0.1))
         fd = (float(loss(0.1 + 1e-6)) - float(loss(0.1 - 1e-6))) / 2e-6
         assert np.isfinite(grad) and abs(grad - fd) <= 1e-5 * abs(fd), (grad, fd)
+
+
+def test_thinc_leaves_small_jumps_to_the_limiter_and_blends_continuously():
+    """Below ``THINC_JUMP`` (a compressed bulk's m - 1 ~ 1e-3) the face values are the limiter's
+    bit for bit; above it THINC's; across it the face value of a scaled step is continuous in
+    the step's size (no switch for central differences to straddle)."""
+    with jax.enable_x64(True):
+        n = 16
+        g = Grid((n,), 1.0, periodic=(True,))
+        x = np.arange(n)
+        cr = jnp.full(n + 1, 0.2)
+        profile = jnp.asarray(np.clip((x - 5.6) / 2.0, 0.0, 1.0))  # a front two cells wide
+        thinc = lambda q: advection.interface_face_values(q, cr, g, 0, "superbee", 3.5)  # noqa: E731
+        tvd = lambda q: advection.face_values(q, cr, g, 0, "superbee")  # noqa: E731
+        small = 1.0 + 4e-3 * profile
+        np.testing.assert_array_equal(np.asarray(thinc(small)), np.asarray(tvd(small)))
+        big = 0.5 * profile
+        assert float(jnp.max(jnp.abs(thinc(big) - tvd(big)))) > 1e-2
+        sizes = np.linspace(0.0, 0.15, 301)
+        faces = np.array([np.asarray(thinc(s * profile)) / max(s, 1e-300) for s in sizes[1:]])
+        assert np.max(np.abs(np.diff(faces, axis=0))) < 0.02, np.max(np.abs(np.diff(faces, axis=0)))

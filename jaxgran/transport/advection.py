@@ -113,6 +113,13 @@ def interface_normal_share(q, grid, axis: int):
     return jnp.where(has, jnp.abs(grads[axis]) / jnp.sqrt(jnp.where(has, sq, 1.0)), 0.0)
 
 
+THINC_JUMP = (0.02, 0.1)
+"""Jumps ``hi - lo`` [-] of the volume fraction across the upwind cell below which
+:func:`interface_face_values` keeps the limiter's face value, and above which it takes THINC's;
+between them a smoothstep blend. The compressed bulk's variations (``m - 1 ~ p / K``, a few 1e-3)
+are not interfaces; a free surface or a front one or two cells wide jumps by 0.3 to 1."""
+
+
 def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float):
     """Face values of a volume fraction ``q`` normal to ``axis`` with the THINC reconstruction
     where an interface crosses the upwind cell, ``limiter``'s (:func:`face_values`) elsewhere.
@@ -126,7 +133,9 @@ def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float
     (:func:`_tanh_slab_mean`). It lies in ``[lo, hi]``, so the sweep stays bounded by the
     neighbours for ``|courant| <= 1/2``, and it keeps a front one to two cells wide at any
     Courant number, where a TVD limiter lets a front that the flow keeps in place (a free
-    surface with the material flowing along it) spread over several cells.
+    surface with the material flowing along it) spread over several cells. Only jumps larger
+    than :data:`THINC_JUMP` are interfaces: below it the limiter's value, across it a smooth
+    blend of the two (both in ``[lo, hi]``), so the face value is continuous in ``q``.
     """
     left2, left, right, right2 = stencils.face_neighbours(q, grid, axis, width=2)
     pos = courant >= 0
@@ -134,6 +143,8 @@ def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float
     tvd = face_values(q, courant, grid, axis, limiter)
     lo, hi = jnp.minimum(upup, down), jnp.maximum(upup, down)
     span = hi - lo
+    ramp = jnp.clip((span - THINC_JUMP[0]) / (THINC_JUMP[1] - THINC_JUMP[0]), 0.0, 1.0)
+    weight = ramp * ramp * (3.0 - 2.0 * ramp)
     band = 1e3 * jnp.finfo(q.dtype).eps
     inside = (up - upup) * (down - up) > 0
     a = jnp.where(inside, (up - lo) / jnp.where(inside, span, 1.0), 0.5)
@@ -143,7 +154,8 @@ def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float
     n_lo, n_hi = stencils.face_neighbours(interface_normal_share(q, grid, axis), grid, axis)
     steep = jnp.maximum(beta * jnp.where(pos, n_lo, n_hi), 1e-2)
     h = _tanh_slab_mean(a, steep, jnp.minimum(jnp.abs(courant), 1.0))
-    return jnp.where(use, lo + span * jnp.where(rising, h, 1.0 - h), tvd)
+    thinc = lo + span * jnp.where(rising, h, 1.0 - h)
+    return jnp.where(use, tvd + weight * (thinc - tvd), tvd)
 
 
 def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool,
