@@ -24,8 +24,10 @@ revolutions: optax Adam on log chi, forward mode (jax.jvp through the tracer run
 noise at every chi (common random numbers), on the soft-binned M (bin edges ramped over 1 mm,
 so M is differentiable in the positions; it approaches the hard bins as the ramp narrows). The
 fitted chi is reported with the RMSE of the hard-binned M. (c) seg40: a random bidisperse
-mixture (volumes 1 : 8) on the same frozen flow, chi fixed at (b)'s value, l_seg fitted the same
-way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
+mixture of 2 and 4 mm grains (volumes 1 : 8) on its own frozen flow, chi fixed at (b)'s value,
+D = chi gamma_dot dbar^2 with dbar the local volume-weighted mean diameter (Fan et al. 2014;
+``tracer_mixing.mixture_diameter``: 3 mm in the random mixture, 1.5x drum40's grain), l_seg
+fitted the same way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
 bin, cbar the mean over bins). Like with like: a random mixture of point tracers gives I = 0.37
 on these bins against the DEM's 0.30 (packed spheres have sub-Poisson counts per bin); sampling
 noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_r,DEM^2)) with
@@ -70,6 +72,7 @@ PERIOD = 4.0  # [s] at 15 rpm
 RADIUS = 0.035  # [m]
 PARAMS = jg.Params(phi=25.0, rpm=15.0, E=1e5, mu=0.3, rho=930.0, d_p=2e-3)
 N_DRUM40, N_SMALL, N_LARGE = 2136, 2317, 273
+DEM_SEG40_DIAMETERS = (2e-3, 4e-3)  # [m], ../shared/dem/seg40/params.json
 DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
 H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
 CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
@@ -196,13 +199,15 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
     pts = jnp.asarray(tm.seed_bed(flow, ns + nl, np.random.default_rng(1)))
     small = np.zeros(ns + nl, bool)
     small[np.random.default_rng(2).permutation(ns + nl)[:ns]] = True
-    vol = np.where(small, 1.0, 8.0)  # (d / 2 mm)^3
+    d_small, d_large = DEM_SEG40_DIAMETERS
+    vol = np.where(small, 1.0, (d_large / d_small) ** 3)
     small_j, vol_j = jnp.asarray(small), jnp.asarray(vol)
+    diameter = jnp.where(small_j, d_small, d_large)  # D takes the local mean diameter
     key = jax.random.PRNGKey(1)
     t = np.arange(n_saves + 1) * DT * PER_SAVE
     I_dem = np.interp(t, dem["t_s"], dem["I_5mm"])
     revs = [r for r in (1, 2, 3, 4) if r * PERIOD <= t[-1] + 1e-9]
-    traj_of = jax.jit(lambda l_seg: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, PARAMS.d_p,
+    traj_of = jax.jit(lambda l_seg: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, diameter,
                                             l_seg, small_j, vol_j))
     I_random = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
     I_random_soft = float(tm.soft_segregation_index(pts[None], small_j, vol_j, H, EDGE)[0])

@@ -40,14 +40,13 @@ def central(f, x0, i, h):
     return float((f(x0 + e) - f(x0 - e)) / (2 * h))
 
 
-def subcycled_rows(steps: int, thinc: float = 0.0) -> list[dict]:
+def subcycled_rows(steps: int, thinc: float = jg.scenes.FLOW_THINC) -> list[dict]:
     """(a): jax.grad of the final segregation index in (chi, l_seg) and central differences.
 
-    ``thinc``: the flow's free-surface steepness. Default 0, the superbee surface this row was
-    measured and tested with (1e-4 relative): with the flow scenes' THINC surface (3.5) the chi
-    derivative of 2000 steps was 2.6e-4 from central differences (not yet understood; a
-    candidate is THINC's switch between its own and the limiter's face value, a jump that
-    central differences straddle)."""
+    ``thinc``: the flow's free-surface steepness (default the flow scenes'). The l_seg steps
+    are 1e-7 and 1e-8: on the THINC flow central differences with 1e-5 / 1e-6 / 1e-7 / 1e-8 give
+    29.8507 / 29.8392 / 29.83593 / 29.83599 against jax.grad's 29.83597 (the limiter's kinks in
+    the concentration sweeps, which larger steps straddle), so jax.grad is their h -> 0 limit."""
     dt = 0.9 * float(stable_dt(E, 0.3, 930.0, DX, 0.5))
     scene = jg.scenes.drum(dx=DX, effects=("mechanics", "convection", "diffusion", "percolation"), dt=dt,
                            precision="float64", split="random",
@@ -64,7 +63,7 @@ def subcycled_rows(steps: int, thinc: float = 0.0) -> list[dict]:
     grad = np.asarray(jax.jit(jax.grad(index))(x0))
     f = jax.jit(index)
     rows = []
-    for i, (name, h) in enumerate((("chi", 1e-3), ("l_seg", 1e-5))):
+    for i, (name, h) in enumerate((("chi", 1e-3), ("l_seg", 1e-7))):
         d1, d2 = central(f, x0, i, h), central(f, x0, i, h / 10)
         rows.append({"route": "subcycled", "output": "I", "param": name, "at": float(x0[i]), "h": h,
                      "ad": float(grad[i]), "fd_h": d1, "fd_h10": d2, "rel_h": abs(grad[i] / d1 - 1),

@@ -115,9 +115,8 @@ def test_grad_of_segregation_index_wrt_chi_and_l_seg_matches_central_differences
     """experiments/g2_transport_gradients.py (a), the calibration parameters of the Eulerian
     transport: d(final segregation index)/d(chi) and d/d(l_seg) by jax.grad through 2000
     sub-cycled coupled steps of a random bidisperse drum (diffusion + percolation, float64)
-    against central differences with steps h and h / 10: 1e-4 relative. On the superbee-surface
-    flow (``thinc = 0``, g2's default): with the THINC surface the chi derivative is 2.6e-4 from
-    the differences (open, issue 16)."""
+    against central differences with steps h and h / 10: 1e-4 relative, on the flow scenes' THINC
+    surface (l_seg's h is 1e-7: g2's docstring shows why larger steps straddle limiter kinks)."""
     import sys
     from pathlib import Path
 

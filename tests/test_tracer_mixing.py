@@ -32,6 +32,27 @@ def test_uniform_diffusion_spreads_with_variance_2Dt_per_axis():
     assert np.all(np.abs(var / (2 * 1e-5 * dt * steps) - 1) < 0.05), var
 
 
+def test_a_mixture_diffuses_with_its_local_mean_diameter():
+    """Equal volumes of 1 and 2 mm tracers (volumes 1 : 8) from a point in gamma_dot = 10 1/s,
+    chi = 1: both sizes spread with D = chi gamma_dot dbar^2, dbar = 1.5 mm the volume-weighted
+    mean (Fan et al. 2014), i.e. 2.25x the small size's; one diameter for all tracers reproduces
+    the scalar d_p run to round-off."""
+    flow = still_flow(jnp.full(BOX.shape, 10.0))
+    n_large, dt, steps = 2500, 5e-4, 50
+    small = jnp.arange(9 * n_large) >= n_large
+    vol, d = jnp.where(small, 1.0, 8.0), jnp.where(small, 1e-3, 2e-3)
+    pts = jnp.zeros((9 * n_large, 2))
+    key = jax.random.PRNGKey(3)
+    out = np.asarray(tm.run(pts, flow, key, dt, steps, 1, 1.0, d, 0.0, None, vol)[-1])
+    expected = 2 * 1.0 * 10.0 * 1.5e-3**2 * dt * steps
+    for group in (np.asarray(small), ~np.asarray(small)):
+        var = out[group].var(axis=0)
+        assert np.all(np.abs(var / expected - 1) < 5 * np.sqrt(2 / group.sum())), (var, expected)
+    same = tm.run(pts, flow, key, dt, 10, 1, 1.0, jnp.full(9 * n_large, 1e-3), 0.0, None, vol)[-1]
+    np.testing.assert_allclose(np.asarray(same), np.asarray(tm.run(pts, flow, key, dt, 10, 1, 1.0, 1e-3)[-1]),
+                               rtol=0, atol=1e-15)
+
+
 def test_uniform_density_stays_uniform_where_D_varies():
     """gamma_dot = 10 (1 + 0.9 cos(2 pi x / 10 mm)) [1/s], D 20x larger on the crests than in
     the troughs. Without the Ito drift grad D a uniform density would grow like

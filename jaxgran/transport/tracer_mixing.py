@@ -12,7 +12,9 @@ The model, per step of ``dt`` [s] (operator splitting, advection then the random
 1. advection: :func:`jaxgran.analysis.tracers.rk4_step` through the frozen nodal velocity
    (tracers carried beyond the drum radius are put back on the wall);
 2. a displacement relative to the bulk, ``(grad D + w e_up) dt + sqrt(2 D dt) xi``, with
-   ``D = chi gamma_dot(x) d_p^2`` [m^2/s] (shear diffusion, Savage / Hsiau & Hunt), ``grad D``
+   ``D = chi gamma_dot(x) d_p^2`` [m^2/s] (shear diffusion, Savage / Hsiau & Hunt; for a
+   mixture ``d_p`` is the local volume-weighted mean diameter, as in Fan et al. 2014,
+   J. Fluid Mech. 741, 252: :func:`mixture_diameter`), ``grad D``
    the Ito drift (without it tracers would collect where D is small; with it the density
    obeys ``d rho / dt = div(D grad rho)``, so a uniform density stays uniform), ``xi`` standard
    normal from a fixed key (common random numbers: the same noise for every chi, so a loss is a
@@ -155,6 +157,15 @@ def percolation_velocity(flow: FrozenFlow, pts, small, volume, l_seg):
     return jnp.where(small, -down, up)
 
 
+def mixture_diameter(flow: FrozenFlow, pts, volume, diameter):
+    """Local mean diameter [m] per cell of a mixture, ``sum V d / sum V`` over the cloud-in-cell
+    deposits of the tracers' ``volume`` (any unit) and ``diameter`` [m] (both ``(n,)``); cells
+    no tracer reaches take the whole cloud's mean."""
+    v = deposit(volume, flow.grid, pts)
+    mean = jnp.sum(volume * diameter) / jnp.sum(volume)
+    return jnp.where(v > 0, _safe_ratio(deposit(volume * diameter, flow.grid, pts), v), mean)
+
+
 def unsteady_flow(traj, start: float, window: float, radius: float = float("inf"),
                   center=(0.0, 0.0)) -> FrozenFlow:
     """The flow of a mechanics run ``traj`` as it evolves: one :class:`FrozenFlow` per save
@@ -192,13 +203,18 @@ def inside_bed(flow: FrozenFlow, pts):
 
 def step(pts, xi, flow: FrozenFlow, dt, chi, d_p, l_seg=0.0, small=None, volume=None, up_axis: int = 1):
     """One tracer step of ``dt`` [s] (module docstring): RK4 advection, then the random walk
-    with ``D = chi gamma_dot d_p^2`` (``d_p`` [m]) and its Ito drift, plus the percolation
-    velocity when ``small`` (bool ``(n,)``) is given, rejected where it would leave the bed.
-    ``xi``: standard normal ``(n, 2)``. Pure; differentiable in chi, d_p, l_seg and the flow."""
+    with ``D = chi gamma_dot d_p^2`` and its Ito drift, plus the percolation velocity when
+    ``small`` (bool ``(n,)``) is given, rejected where it would leave the bed. ``d_p`` [m]: one
+    diameter, or one per tracer ``(n,)`` (with ``volume``): then ``D`` takes the local mean
+    diameter (:func:`mixture_diameter`) and ``grad D`` its gradient too. ``xi``: standard normal
+    ``(n, 2)``. Pure; differentiable in chi, d_p, l_seg and the flow."""
     p = rk4_step(pts, flow.vel, flow.grid, dt, flow.center, flow.radius)
-    g, grad_g = gather(flow.gamma_dot, flow.grid, p)
-    scale = chi * d_p**2
-    D, grad_D = scale * g, scale * grad_g
+    if jnp.ndim(d_p) == 0:
+        g, grad_g = gather(flow.gamma_dot, flow.grid, p)
+        D, grad_D = chi * d_p**2 * g, chi * d_p**2 * grad_g
+    else:
+        require(volume is not None, "volume", "None", "per-tracer volumes with per-tracer d_p")
+        D, grad_D = gather(chi * flow.gamma_dot * mixture_diameter(flow, p, volume, d_p) ** 2, flow.grid, p)
     move = grad_D * dt + _safe_sqrt(2.0 * D * dt)[:, None] * xi
     if small is not None:
         w = percolation_velocity(flow, p, small, volume, l_seg)
