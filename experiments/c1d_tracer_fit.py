@@ -76,7 +76,7 @@ DEM_SEG40_DIAMETERS = (2e-3, 4e-3)  # [m], ../shared/dem/seg40/params.json
 DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
 H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
 CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
-LSEG_SCAN = (0.0, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
+LSEG_SCAN = (0.0, 3e-5, 1e-4, 2e-4, 3e-4, 4.5e-4, 6.5e-4, 1e-3, 3e-3)
 
 
 def flow_run(exp, dx, params, material, case):

@@ -8,7 +8,8 @@ stiffness-scaled; the material and mesh rule of the calibration file's "numerica
 mu(I) at dx = d_p, so a drum of smaller grains runs on a finer mesh) turns one revolution
 from rest to steady rolling; the flow
 is frozen as its mean over the next half revolution; tracers carry the colours (or the two
-sizes) with the random walk D = chi gamma_dot d_p^2 (and percolation l_seg for --seg), as many
+sizes) with the random walk D = chi gamma_dot d^2 (d: d_p, or for --seg the local
+volume-weighted mean diameter, as c1d fits; and percolation l_seg for --seg), as many
 as a DEM slab of ``--depth`` holds grains at solid fraction 0.62, binned as the DEM's particles
 on ``--bin`` squares. Mixing: coloured x < 0 after the spin-up, M around P over ``--revs``
 revolutions. Segregation: a random mixture of d_p and ``--large`` grains in equal volume, I
@@ -133,7 +134,8 @@ def main(argv=None):
         small = np.zeros(len(pts), bool)
         small[rng.permutation(len(pts))[:n_small]] = True
         vol = np.where(small, 1.0, (a.large / a.d_p) ** 3)
-        traj = np.asarray(tm.run(pts, flow, key, TRACER_DT, PER_SAVE, n_saves, params.chi, a.d_p,
+        diameter = np.where(small, a.d_p, a.large)  # D takes the local mean diameter
+        traj = np.asarray(tm.run(pts, flow, key, TRACER_DT, PER_SAVE, n_saves, params.chi, diameter,
                                  params.l_seg, small, vol))
         raw = tm.hard_segregation_index(traj, small, vol, a.bin)
         index = np.sqrt(np.clip(raw**2 - (raw[0] ** 2 - a.random_floor**2), 0.0, None))
