@@ -183,3 +183,45 @@ def test_unsteady_flow_of_a_run_averages_a_window_per_interval():
     flow = tm.unsteady_flow(traj, 0.05, 0.1)
     assert flow.vel.shape[0] == 4  # intervals starting at saves 1..4
     np.testing.assert_allclose(np.asarray(flow.vel[:, 0, 0, 0]), [1.0, 2.0, 3.0, 4.0])  # (k-1, k, k+1) / 3
+
+
+def test_derivative_through_the_reflecting_surface_matches_central_differences():
+    """Percolation (l_seg = 0.2 mm, gamma_dot = 20 1/s) presses 3000 bidisperse tracers onto the
+    free surface (y = 4 mm) and the disc wall (R = 9 mm) for 500 steps: the small ones sink by
+    about 1 mm. The forward-mode derivative of their mean height in l_seg matches central
+    differences (h = 2e-5 and 5e-6 m, common random numbers) to 3 %: the mirror at the walls is
+    continuous in the step (with the rejection rule it replaced, the derivative was -7.6 against
+    the differences' -5.0)."""
+    with jax.enable_x64(True):
+        y = np.asarray(BOX.cell_centers()[1])
+        flow = still_flow(jnp.full(BOX.shape, 20.0), jnp.asarray((y < 0.004).astype(float)), radius=0.009)
+        pts = jnp.asarray(tm.seed_bed(flow, 3000, np.random.default_rng(4)))
+        small = jnp.asarray(np.arange(3000) % 9 != 0)
+        vol = jnp.where(small, 1.0, 8.0)
+
+        def height(l_seg):
+            end = tm.run(pts, flow, jax.random.PRNGKey(5), 2e-3, 500, 1, 0.5, 1e-3, l_seg, small, vol)[-1]
+            return jnp.sum(jnp.where(small, end[:, 1], 0.0)) / jnp.sum(small)
+
+        f = jax.jit(height)
+        l0 = 2e-4
+        assert float(f(l0)) - float(f(0.0)) < -5e-4
+        ad = float(jax.jit(lambda x: jax.jvp(height, (x,), (jnp.ones_like(x),))[1])(jnp.asarray(l0)))
+        for h in (2e-5, 5e-6):
+            fd = (float(f(l0 + h)) - float(f(l0 - h))) / (2 * h)
+            assert abs(ad / fd - 1) < 0.03, (ad, fd, h)
+
+
+def test_uniform_density_stays_uniform_at_the_mirroring_surface():
+    """A reflecting free surface is a zero-flux wall: a uniform density below y = 0 (evf 1 there,
+    0 above) with D = 2e-5 m^2/s (steps of 0.09 mm, 250 of them: each tracer near the surface
+    meets it many times) keeps its counts in 10 strips across the depth, the top one at the
+    surface included, within 4 binomial sigma."""
+    y = np.asarray(BOX.cell_centers()[1])
+    flow = still_flow(jnp.full(BOX.shape, 20.0), jnp.asarray((y < 0).astype(float)))
+    n = 40000
+    pts = jnp.asarray(np.random.default_rng(6).uniform((-0.01, -0.01), (0.01, 0.0), (n, 2)))
+    out = np.asarray(tm.run(pts, flow, jax.random.PRNGKey(6), 2e-4, 250, 1, 1.0, 1e-3)[-1])
+    assert out[:, 1].max() <= 0.0
+    counts = np.histogram(out[:, 1], bins=10, range=(-0.01, 0.0))[0]
+    assert np.all(np.abs(counts - n / 10) < 4 * np.sqrt(n * 0.1 * 0.9)), counts

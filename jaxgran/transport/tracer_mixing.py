@@ -22,10 +22,12 @@ The model, per step of ``dt`` [s] (operator splitting, advection then the random
    percolation velocity of a bidisperse mixture (``-l_seg gamma_dot (1 - c_s)`` for small,
    ``+l_seg gamma_dot c_s`` for large tracers, so ``c_s w_s + c_l w_l = 0``, as in
    :func:`jaxgran.transport.diffusion.percolation`);
-3. boundary: a displacement of step 2 that would end in a cell with ``evf < 1/2`` (above the
-   free surface) or beyond the drum radius is not taken (the tracer stays). For symmetric
-   proposals this rejection keeps a uniform density exactly invariant (the Metropolis rule for a
-   uniform target), i.e. it is a zero-flux (reflecting) wall to first order in the step size.
+3. boundary: a displacement of step 2 that would end outside the bed (the bilinear evf below
+   1/2, above the free surface, or beyond the drum radius) is mirrored back across the surface
+   (:func:`reflect_into_bed`): the reflecting (zero-flux) wall of the diffusion, exact for a
+   plane surface, and continuous in the displacement, so derivatives of a run are those of
+   its trajectories (a rejection rule, "stay where a step would leave", has jumps whose
+   effect no pathwise derivative sees).
 
 Fields are 2D, on the flow's grid: nodal velocity, cell-centred gamma_dot and evf. Cell-centred
 fields are read at tracers by bilinear interpolation between cell centres (clamped at the grid
@@ -190,21 +192,52 @@ def _flow_at(flow: FrozenFlow, k) -> FrozenFlow:
     return jax.tree_util.tree_map(lambda a: a[k], flow)
 
 
+def bed_level(flow: FrozenFlow, pts):
+    """The bed's level function ``evf - 1/2`` [-] at ``pts`` [m] (bilinear between cell centres,
+    :func:`gather`; the bed is where it is >= 0) and its gradient ``(n, 2)`` [1/m]."""
+    return gather(flow.evf - 0.5, flow.grid, pts)
+
+
 def inside_bed(flow: FrozenFlow, pts):
-    """Whether ``pts`` [m] lie in a cell with evf >= 1/2 and within the drum radius."""
-    grid = flow.grid
-    n = np.asarray(grid.shape)
-    ij = jnp.floor((pts - jnp.asarray(grid.origin, pts.dtype)[None]) / grid.dx).astype(int)
-    in_grid = jnp.all((ij >= 0) & (ij < n[None]), 1)
-    ij = jnp.clip(ij, 0, n - 1)
+    """Whether ``pts`` [m] lie on the grid, in the bed (:func:`bed_level` >= 0) and within the
+    drum radius."""
+    lo = jnp.asarray(flow.grid.origin, pts.dtype)
+    hi = lo + jnp.asarray(flow.grid.lengths, pts.dtype)
+    on_grid = jnp.all((pts >= lo[None]) & (pts < hi[None]), 1)
     r = jnp.linalg.norm(pts - jnp.asarray(flow.center, pts.dtype)[None], axis=1)
-    return in_grid & (flow.evf[ij[:, 0], ij[:, 1]] >= 0.5) & (r <= flow.radius)
+    return on_grid & (bed_level(flow, pts)[0] >= 0.0) & (r <= flow.radius)
+
+
+def reflect_into_bed(flow: FrozenFlow, p, q):
+    """Positions ``q`` [m] that left the bed, mirrored back into it: radially at the drum wall
+    (``r -> 2 R - r``), then across the zero of :func:`bed_level` (``q - 2 phi grad phi /
+    |grad phi|^2``, the mirror image across a plane surface). Where that is still outside (a
+    step longer than the surface's curvature radius, a corner): ``p``, the start of the step.
+
+    The mirror map is continuous in ``q`` (the surface is its fixed set), so a parameter that
+    moves a tracer across the surface moves its reflected position continuously: the pathwise
+    (forward- or reverse-mode) derivative of a run sees the walls. A rejection (stay where a
+    step would leave) jumps by a whole step there, and its derivative misses every such jump
+    (on seg40, where percolation presses the species onto the surface and the bottom, the slope
+    of the fit's loss came out 30 times too large, or of the wrong sign)."""
+    c = jnp.asarray(flow.center, q.dtype)[None]
+    if np.isfinite(flow.radius):
+        r = jnp.linalg.norm(q - c, axis=1)
+        out = r > flow.radius
+        ratio = (2.0 * flow.radius - r) / jnp.where(out, r, 1.0)
+        q = jnp.where(out[:, None], c + (q - c) * ratio[:, None], q)
+    phi, grad = bed_level(flow, q)
+    g2 = jnp.sum(grad * grad, 1)
+    out = (phi < 0.0) & (g2 > 0.0)
+    q = q - jnp.where(out, 2.0 * phi / jnp.where(out, g2, 1.0), 0.0)[:, None] * grad
+    return jnp.where(inside_bed(flow, q)[:, None], q, p)
 
 
 def step(pts, xi, flow: FrozenFlow, dt, chi, d_p, l_seg=0.0, small=None, volume=None, up_axis: int = 1):
     """One tracer step of ``dt`` [s] (module docstring): RK4 advection, then the random walk
     with ``D = chi gamma_dot d_p^2`` and its Ito drift, plus the percolation velocity when
-    ``small`` (bool ``(n,)``) is given, rejected where it would leave the bed. ``d_p`` [m]: one
+    ``small`` (bool ``(n,)``) is given, mirrored back where it would leave the bed
+    (:func:`reflect_into_bed`). ``d_p`` [m]: one
     diameter, or one per tracer ``(n,)`` (with ``volume``): then ``D`` takes the local mean
     diameter (:func:`mixture_diameter`) and ``grad D`` its gradient too. ``xi``: standard normal
     ``(n, 2)``. Pure; differentiable in chi, d_p, l_seg and the flow."""
@@ -219,8 +252,7 @@ def step(pts, xi, flow: FrozenFlow, dt, chi, d_p, l_seg=0.0, small=None, volume=
     if small is not None:
         w = percolation_velocity(flow, p, small, volume, l_seg)
         move = move.at[:, up_axis].add(w * dt)
-    q = p + move
-    return jnp.where(inside_bed(flow, q)[:, None], q, p)
+    return reflect_into_bed(flow, p, p + move)
 
 
 def run(pts, flow: FrozenFlow, key, dt: float, steps_per_save: int, n_saves: int, chi, d_p,
