@@ -20,10 +20,12 @@ random walk), saves every 0.05 s (the DEM's dumps).
 
 (a) drum40, coloured x < 0: M around P on hard 5 mm bins (the DEM's definition) for chi = 0 (the
 flow's own stretching: the floor) and a chi scan. (b) chi fitted to the DEM's M_aroundP_5mm over 3
-revolutions: optax Adam on log chi, forward mode (jax.jvp through the tracer run), the same
-noise at every chi (common random numbers), on the soft-binned M (bin edges ramped over 1 mm,
-so M is differentiable in the positions; it approaches the hard bins as the ramp narrows). The
-fitted chi is reported with the RMSE of the hard-binned M. (c) seg40: a random bidisperse
+revolutions: optax Adam on log chi with the slope from central differences of step 0.1 (the
+same noise at every chi: common random numbers; ``adam_smoothed`` says why not jax.jvp), on
+the soft-binned M (bin edges ramped over 1 mm, so M is continuous in the positions; it
+approaches the hard bins as the ramp narrows). The fit is the iterate of lowest loss,
+reported with the RMSE of the hard-binned M and with the forward-mode (pathwise) slope there
+against the central differences (``slope_check``). (c) seg40: a random bidisperse
 mixture of 2 and 4 mm grains (volumes 1 : 8) on its own frozen flow, chi fixed at (b)'s value,
 D = chi gamma_dot dbar^2 with dbar the local volume-weighted mean diameter (Fan et al. 2014;
 ``tracer_mixing.mixture_diameter``: 3 mm in the random mixture, 1.5x drum40's grain), l_seg
@@ -76,6 +78,7 @@ DEM_SEG40_DIAMETERS = (2e-3, 4e-3)  # [m], ../shared/dem/seg40/params.json
 DT, PER_SAVE = 0.01, 5  # tracer step [s]; steps per save (0.05 s)
 H, EDGE = 5e-3, 1e-3  # DEM bins [m]; soft-bin edge ramp [m]
 CHI_SCAN = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8)
+SLOPE_STEP = 0.1  # central-difference step of the fits' slopes, in log chi / log l_seg
 LSEG_SCAN = (0.0, 3e-5, 1e-4, 2e-4, 3e-4, 4.5e-4, 6.5e-4, 1e-3, 3e-3)
 
 
@@ -110,25 +113,43 @@ def rmse(a, b) -> float:
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
 
-def adam_forward(loss, x0: float, steps: int, lr: float):
-    """Adam on a scalar x with d loss / dx by jax.jvp (forward mode), the step halving every 8
+def adam_smoothed(loss, x0: float, steps: int, lr: float, h: float = SLOPE_STEP):
+    """Adam on a scalar x (a log parameter) with the slope of ``loss`` from central differences of
+    step ``h`` (the same noise at every x: common random numbers), the step halving every 8
     iterations (a constant step circles the minimum of this noisy, flat-bottomed loss).
-    Returns the history."""
-    value_and_slope = jax.jit(lambda x: jax.jvp(loss, (x,), (jnp.ones_like(x),)))
+
+    Why not jax.jvp: for one draw of the noise the loss is rough on small scales (bin
+    selections and mirrorings that flip with the parameter, and tangents of single tracers that
+    grow over a revolution), so the pathwise slope of 3 revolutions is not the loss's (on
+    drum40: -1.1 against the central differences' +0.008 at the fit, ``slope_check``); on the
+    scale ``h`` it is smooth (h = 0.1 and 0.03 agree). Returns the history and ``x_best``, the
+    iterate of lowest loss (the fit)."""
+    value = jax.jit(loss)
     opt = optax.adam(optax.exponential_decay(lr, 8, 0.5))
     x = jnp.asarray(x0, jnp.float64)
     state = opt.init(x)
     xs, losses, slopes = [], [], []
     t = time.perf_counter()
     for _ in range(steps):
-        v, g = value_and_slope(x)
+        g = (value(x + h) - value(x - h)) / (2 * h)
         xs.append(float(x))
-        losses.append(float(v))
+        losses.append(float(value(x)))
         slopes.append(float(g))
         update, state = opt.update(g, state)
         x = optax.apply_updates(x, update)
-    return {"x": xs, "loss": losses, "slope": slopes, "x_final": float(x),
+    best = int(np.argmin(losses))
+    return {"x": xs, "loss": losses, "slope": slopes, "x_final": float(x), "x_best": xs[best],
             "wall_s": time.perf_counter() - t}
+
+
+def slope_check(loss, x: float, steps=(SLOPE_STEP, 0.03)) -> dict:
+    """The forward-mode (pathwise) slope of ``loss`` at ``x`` against central differences with
+    each step in ``steps`` (the same noise: common random numbers): what jax.jvp would give
+    Adam, against the smoothed slope it follows."""
+    v = jax.jit(loss)
+    ad = float(jax.jit(lambda y: jax.jvp(loss, (y,), (jnp.ones_like(y),))[1])(jnp.asarray(x)))
+    fd = {f"{h:g}": (float(v(x + h)) - float(v(x - h))) / (2 * h) for h in steps}
+    return {"at": x, "ad": ad, "fd": fd}
 
 
 def drum40(exp, flow, n_saves, fit_steps):
@@ -162,11 +183,13 @@ def drum40(exp, flow, n_saves, fit_steps):
 
     # start from the best scanned chi (the scan brackets the minimum; Adam refines it)
     best = min((c for c in CHI_SCAN if c > 0), key=lambda c: scan[f"{c:g}"]["loss_soft"])
-    hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
-    chi_fit = float(np.exp(hist["x_final"]))
+    hist = adam_smoothed(loss, np.log(best), fit_steps, 0.1)
+    chi_fit = float(np.exp(hist["x_best"]))
+    check = slope_check(loss, np.log(chi_fit))
+    log(f"[c1d] d loss / d log chi at the fit: forward mode {check['ad']:.4g}, central {check['fd']}")
     M_fit = binned_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
     fit = {"chi": chi_fit, "rmse_hard": rmse(M_fit, M_dem),
-           "rmse_soft": float(np.sqrt(loss(jnp.log(chi_fit)))), "iterations": fit_steps,
+           "rmse_soft": float(np.sqrt(loss(jnp.log(chi_fit)))), "iterations": fit_steps, "slope_check": check,
            "wall_s": hist["wall_s"], "M_hard_at_rev": at_rev(t, M_fit, revs),
            "chi_history": np.exp(hist["x"]), "loss_history": hist["loss"], "slope_history": hist["slope"]}
     log(f"[c1d] chi fit {chi_fit:.4g}, RMSE hard {fit['rmse_hard']:.4f}, {hist['wall_s']:.1f} s")
@@ -181,7 +204,7 @@ def drum40(exp, flow, n_saves, fit_steps):
                   "scan (hard-bin MSE)": (np.log10(chis), [scan[f"{c:g}"]["rmse_hard"] ** 2 for c in chis]),
                   "Adam path": (np.log10(fit["chi_history"]), hist["loss"])},
                  xlabel="log10 chi", ylabel="mean squared error of M vs DEM",
-                 title="C1d: loss vs chi, and the forward-mode Adam path")
+                 title="C1d: loss vs chi, and the Adam path")
     plot.index_curves(exp.path("fit.png"),
                       {f"tracers, chi = {chi_fit:.3g} (fit)": (t / PERIOD, M_fit),
                        "tracers, chi = 0 (floor)": curves["chi = 0"]},
@@ -238,8 +261,10 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
         return jnp.mean((index - I_dem) ** 2)
 
     best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["loss_soft"])
-    hist = adam_forward(loss, np.log(best), fit_steps, 0.1)
-    l_fit = float(np.exp(hist["x_final"]))
+    hist = adam_smoothed(loss, np.log(best), fit_steps, 0.1)
+    l_fit = float(np.exp(hist["x_best"]))
+    check = slope_check(loss, np.log(l_fit))
+    log(f"[c1d] d loss / d log l_seg at the fit: forward mode {check['ad']:.4g}, central {check['fd']}")
     I_fit = corrected(tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H), excess)
     curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
     plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, floor-corrected)",
@@ -251,7 +276,7 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
                   "Adam path": (np.log10(np.exp(hist["x"])), hist["loss"])},
                  xlabel="log10 l_seg [m]", ylabel="mean squared error of I vs DEM",
                  title="C1d: seg40 loss vs l_seg")
-    fit = {"l_seg_m": l_fit, "rmse_hard": rmse(I_fit, I_dem), "iterations": fit_steps,
+    fit = {"l_seg_m": l_fit, "rmse_hard": rmse(I_fit, I_dem), "iterations": fit_steps, "slope_check": check,
            "wall_s": hist["wall_s"], "I_hard_at_rev": at_rev(t, I_fit, revs),
            "l_seg_history": np.exp(hist["x"]), "loss_history": hist["loss"]}
     log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}")

@@ -8,7 +8,8 @@ steps: d(final segregation index)/d(chi) and d/d(l_seg) by ``jax.grad``; (b) the
 route the calibration uses (random-walk tracers, jaxgran.transport.tracer_mixing) on the
 steady simple shear u = (20 y, 0) 1/s with d_p = 1 mm: the soft-binned mixing index (colours
 x < 0) in chi and the soft segregation index (volumes 1 : 8) in l_seg after 40 tracer steps, by
-``jax.jvp`` (forward mode, as c1d_tracer_fit.py fits). Each against central differences with
+``jax.jvp`` (forward mode; c1d_tracer_fit.py checks it at its fits, over 3 revolutions
+in a drum, where it is not the slope of the loss). Each against central differences with
 steps h and h / 10 (the same noise at every value: common random numbers).
 
 Run:  python experiments/g2_transport_gradients.py [--quick] [--out DIR]
