@@ -36,11 +36,12 @@ noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_
 I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
 start at the DEM's floor.
 
-Measured (full run, 2 cores, ~6 min; the README's table; the default material): floor M =
-0.11 / 0.20 / 0.33 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's own stretching of the
-colours; chi = 0.124, RMSE 0.032; l_seg = 0.72 mm, RMSE 0.028. The soft loss is flat to its
-noise near the optimum (the rejections and bin selections that flip with chi make it piecewise smooth):
-the scan brackets the minimum, Adam refines it.
+Measured (full run, 2 cores beside two other jobs, ~12 min; the README's table; the default
+material): floor M = 0.13 / 0.31 / 0.39 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's
+own stretching of the colours; chi = 0.0224, RMSE 0.025; l_seg = 0.48 mm, RMSE 0.077 (the scan's
+0.65 mm gives 0.069: the soft loss and the hard-bin RMSE disagree there). The soft loss is
+smooth on the scale of the slope step (0.1 and 0.03 agree) but not below it: the scan
+brackets the minimum, Adam refines it.
 
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file FILE]
 (FILE: default mu_i_drum40.json, b1c_calibrate_mu_i.py's calibrated.json; or mu_i_glass_beads.json,
