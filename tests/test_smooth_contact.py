@@ -108,14 +108,19 @@ def test_jvp_equals_grad_through_the_smooth_flow():
 @pytest.mark.heavy
 def test_grad_of_the_angle_matches_central_differences_through_2000_steps_with_the_smooth_law():
     """Issue 16's check where the smooth law meets it (docs/theory.md, experiments/g1): the final
-    surface angle of the drum after 2000 flow steps from rest, d/d(phi, mu, fill) by jax.grad
-    within 1e-3 of central differences (h = 0.05 deg, 1e-3, 2.5e-4); rpm (1.7e-3) and the
-    mixing index are not there yet."""
+    surface angle of the drum after 2000 flow steps from rest, d/d(phi, mu) by jax.grad within
+    1e-3 of central differences (h = 5e-4 deg, 1e-5: with THINC's jump threshold the steps of
+    session 10, 0.05 deg and 1e-3, read 3.6e-4 and 1.5e-3 from jax.grad, h / 100 2.2e-5 and
+    3.9e-5). Not fill any more: its central differences scatter by 1 % across h = 2.5e-4 /
+    2.5e-5 / 2.5e-6 (-5.239 / -5.292 / -5.214 against jax.grad's -5.229; the fill moves the
+    partly filled cells through the threshold's blend), so only its sign and size are checked;
+    rpm (1.7e-3) and the mixing index are not there yet."""
     f, x0, _ = _angle(2000, ("phi", "mu", "fill"), WIDE)
-    h = jnp.asarray([0.05, 1e-3, 2.5e-4])
+    h = jnp.asarray([5e-4, 1e-5, 2.5e-4])
     grad = np.asarray(jax.jit(jax.grad(f))(x0))
     steps = jnp.eye(3) * h
     y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
     fd = (y[:3] - y[3:]) / (2 * np.asarray(h))
-    np.testing.assert_allclose(grad, fd, rtol=1e-3)
+    np.testing.assert_allclose(grad[:2], fd[:2], rtol=1e-3)
+    np.testing.assert_allclose(grad[2], fd[2], rtol=1e-2)
 
