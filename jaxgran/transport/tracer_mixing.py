@@ -18,7 +18,9 @@ The model, per step of ``dt`` [s] (operator splitting, advection then the random
    the Ito drift (without it tracers would collect where D is small; with it the density
    obeys ``d rho / dt = div(D grad rho)``, so a uniform density stays uniform), ``xi`` standard
    normal from a fixed key (common random numbers: the same noise for every chi, so a loss is a
-   smooth function of chi and forward-mode derivatives are meaningful), and ``w`` the
+   continuous function of chi; its pathwise derivatives match central differences over short
+   runs, but over revolutions of a drum single-tracer tangents grow and the loss is rough on
+   small scales, so fits there take central differences of a finite step), and ``w`` the
    percolation velocity of a bidisperse mixture (``-l_seg gamma_dot (1 - c_s)`` for small,
    ``+l_seg gamma_dot c_s`` for large tracers, so ``c_s w_s + c_l w_l = 0``, as in
    :func:`jaxgran.transport.diffusion.percolation`);
