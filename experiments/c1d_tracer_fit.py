@@ -233,23 +233,30 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
     revs = [r for r in (1, 2, 3, 4) if r * PERIOD <= t[-1] + 1e-9]
     traj_of = jax.jit(lambda l_seg: tm.run(pts, flow, key, DT, PER_SAVE, n_saves, chi, diameter,
                                             l_seg, small_j, vol_j))
-    I_random = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
-    I_random_soft = float(tm.soft_segregation_index(pts[None], small_j, vol_j, H, EDGE)[0])
-    # like with like: point tracers placed at random fluctuate more per bin than packed spheres
-    # (I = 0.37 on this flow's bed against the DEM's 0.30 for a random mixture), and sampling
-    # noise adds in variance, so the tracers' excess of random-mixture variance over the DEM's
-    # is taken out of I^2
-    excess = I_random**2 - float(dem["I_5mm"][0]) ** 2
-    excess_soft = I_random_soft**2 - float(dem["I_5mm"][0]) ** 2
+    # like with like: point tracers placed at random fluctuate more per bin than packed spheres,
+    # and sampling noise adds in variance, so the tracers' expected random-mixture I^2 (over
+    # tm.RANDOM_DRAWS placements, not the one seeded: one placement scatters) is replaced by
+    # the DEM's (its t0 value, the only random state it has): tm.floor_corrected
+    placements = tm.random_placements(flow, ns + nl, np.random.default_rng(3))
+    floor = tm.random_mixture_index(placements, small, vol, H)
+    per_draw = tm.hard_segregation_index(placements, small, vol, H)
+    floor_soft = float(jnp.sqrt(jnp.mean(
+        tm.soft_segregation_index(jnp.asarray(placements), small_j, vol_j, H, EDGE) ** 2)))
+    floor_dem = float(dem["I_5mm"][0])
+    I_seeded = float(tm.hard_segregation_index(np.asarray(pts)[None], small, vol, H)[0])
 
-    def corrected(index, excess):
-        return np.sqrt(np.clip(np.asarray(index) ** 2 - excess, 0.0, None))
+    def corrected(index):
+        return np.asarray(tm.floor_corrected(index, floor, floor_dem))
+
+    def soft_corrected(traj):
+        soft = tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE)
+        return tm.floor_corrected(soft, floor_soft, floor_dem)
 
     scan, curves = {}, {}
     for l_seg in LSEG_SCAN:
         traj = traj_of(l_seg)
-        I_hard = corrected(tm.hard_segregation_index(np.asarray(traj), small, vol, H), excess)
-        I_soft = corrected(tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE), excess_soft)
+        I_hard = corrected(tm.hard_segregation_index(np.asarray(traj), small, vol, H))
+        I_soft = soft_corrected(traj)
         scan[f"{l_seg:g}"] = {"I_hard_at_rev": at_rev(t, I_hard, revs), "rmse_hard": rmse(I_hard, I_dem),
                               "loss_soft": float(np.mean((I_soft - I_dem) ** 2))}
         curves[f"l_seg = {l_seg * 1e3:g} mm"] = (t / PERIOD, I_hard)
@@ -257,16 +264,14 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
 
     def loss(log_l):
         traj = traj_of(jnp.exp(log_l))
-        i2 = tm.soft_segregation_index(traj, small_j, vol_j, H, EDGE) ** 2 - excess_soft
-        index = jnp.sqrt(jnp.where(i2 > 0, i2, 1.0)) * (i2 > 0)  # safe sqrt: finite gradient at 0
-        return jnp.mean((index - I_dem) ** 2)
+        return jnp.mean((soft_corrected(traj) - I_dem) ** 2)
 
     best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["loss_soft"])
     hist = adam_smoothed(loss, np.log(best), fit_steps, 0.1)
     l_fit = float(np.exp(hist["x_best"]))
     check = slope_check(loss, np.log(l_fit))
     log(f"[c1d] d loss / d log l_seg at the fit: forward mode {check['ad']:.4g}, central {check['fd']}")
-    I_fit = corrected(tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H), excess)
+    I_fit = corrected(tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H))
     curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
     plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, floor-corrected)",
                       xlabel="revolutions", reference=("DEM seg40", dem["revolutions"], dem["I_5mm"]),
@@ -281,8 +286,10 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
            "wall_s": hist["wall_s"], "I_hard_at_rev": at_rev(t, I_fit, revs),
            "l_seg_history": np.exp(hist["x"]), "loss_history": hist["loss"]}
     log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}")
-    return {"n_small": ns, "n_large": nl, "chi": chi, "I_random_mixture": I_random,
-            "finite_sample_variance_excess": excess,
+    return {"n_small": ns, "n_large": nl, "chi": chi, "I_random_mixture": floor,
+            "I_random_mixture_soft": floor_soft, "I_seeded_t0": I_seeded, "random_draws": tm.RANDOM_DRAWS,
+            "random_spread": float(np.std(per_draw) / np.mean(per_draw)),
+            "finite_sample_variance_excess": floor**2 - floor_dem**2,
             "dem_I_t0": float(dem["I_5mm"][0]), "dem_I_at_rev": at_rev(dem["t_s"], dem["I_5mm"], revs),
             "scan": scan, "fit": fit}, (t, I_fit, I_dem)
 
@@ -311,7 +318,10 @@ def main():
           f"DEM {res40['dem_M_at_rev']}")
     print(f"drum40: chi fit {res40['fit']['chi']:.4g}, RMSE {res40['fit']['rmse_hard']:.4f}, "
           f"M {res40['fit']['M_hard_at_rev']}")
-    print(f"seg40: random-mixture I {res_seg['I_random_mixture']:.3f} (DEM t0 {res_seg['dem_I_t0']:.3f}); "
+    print(f"seg40: random-mixture I {res_seg['I_random_mixture']:.3f} over {tm.RANDOM_DRAWS} placements "
+          f"(one scatters by {100 * res_seg['random_spread']:.1f} %; "
+          f"the seeded one {res_seg['I_seeded_t0']:.3f}), "
+          f"DEM t0 {res_seg['dem_I_t0']:.3f}; "
           f"l_seg fit {res_seg['fit']['l_seg_m']:.3g} m, I {res_seg['fit']['I_hard_at_rev']}, "
           f"DEM {res_seg['dem_I_at_rev']}")
     keys = ("phi", "mu", "rho", "nu", "psi", "cohesion") + (

@@ -13,8 +13,8 @@ volume-weighted mean diameter, as c1d fits; and percolation l_seg for --seg), as
 as a DEM slab of ``--depth`` holds grains at solid fraction 0.62, binned as the DEM's particles
 on ``--bin`` squares. Mixing: coloured x < 0 after the spin-up, M around P over ``--revs``
 revolutions. Segregation: a random mixture of d_p and ``--large`` grains in equal volume, I
-corrected for the tracers' excess random-mixture variance as in c1d (``--random-floor``, the
-DEM's I at t0; 0.30 for seg40's bins).
+corrected for the tracers' excess random-mixture variance as in c1d (their expected I^2 over
+random placements replaced by ``--random-floor``, the DEM's; 0.30 for seg40's bins).
 
 The bed: ``--fill`` is the continuum's, at the bulk density 0.62 x 1500 kg/m^3; a DEM bed cut at
 a chord packs looser than that near the wall and in the flowing layer, so give the DEM case's
@@ -137,8 +137,9 @@ def main(argv=None):
         diameter = np.where(small, a.d_p, a.large)  # D takes the local mean diameter
         traj = np.asarray(tm.run(pts, flow, key, TRACER_DT, PER_SAVE, n_saves, params.chi, diameter,
                                  params.l_seg, small, vol))
-        raw = tm.hard_segregation_index(traj, small, vol, a.bin)
-        index = np.sqrt(np.clip(raw**2 - (raw[0] ** 2 - a.random_floor**2), 0.0, None))
+        floor = tm.random_mixture_index(tm.random_placements(flow, len(pts), rng), small, vol, a.bin)
+        index = np.asarray(tm.floor_corrected(tm.hard_segregation_index(traj, small, vol, a.bin), floor,
+                                              a.random_floor))
         name = "I"
     at = {f"{n:g}": float(np.interp(n * period, t, index)) for n in np.arange(1, revs + 0.5)}
     folder = Path(a.out or "out") / "predict"

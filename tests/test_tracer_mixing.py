@@ -1,5 +1,6 @@
 """Tracer concentration with a random walk (jaxgran.transport.tracer_mixing): diffusion law, Ito
-drift, the bed's reflecting edge, the chi = 0 limit, forward-mode derivatives, percolation flux."""
+drift, the bed's reflecting edge, the chi = 0 limit, forward-mode derivatives, percolation flux,
+the random-mixture floor."""
 
 import jax
 import jax.numpy as jnp
@@ -225,3 +226,33 @@ def test_uniform_density_stays_uniform_at_the_mirroring_surface():
     assert out[:, 1].max() <= 0.0
     counts = np.histogram(out[:, 1], bins=10, range=(-0.01, 0.0))[0]
     assert np.all(np.abs(counts - n / 10) < 4 * np.sqrt(n * 0.1 * 0.9)), counts
+
+
+def test_random_mixture_floor_is_the_binomial_variance_of_the_bins():
+    """Equal-volume tracers labelled small with probability P, placed at random: each bin's
+    small fraction is binomial, so E[I^2] = (1 - 1/B) mean_i 1/n_i over the B counted bins
+    (bins of n_i tracers, variance about the mean over bins); the ensemble floor matches it, and
+    the corrected index swaps the tracers' floor for the DEM's in variance."""
+    flow = still_flow(jnp.zeros(BOX.shape))
+    rng = np.random.default_rng(11)
+    n = 1600
+    small = rng.uniform(size=n) < 0.3
+    vol = np.ones(n)
+    placements = tm.random_placements(flow, n, rng)
+    assert placements.shape == (tm.RANDOM_DRAWS, n, 2)
+    h = 2e-3  # 100 bins of ~16 tracers
+    expected = []
+    for pts in placements:
+        _, cnt = np.unique(np.floor(pts / h).astype(int), axis=0, return_counts=True)
+        cnt = cnt[cnt >= 3]
+        expected.append((1 - 1 / len(cnt)) * np.mean(1 / cnt))
+    floor = tm.random_mixture_index(placements, small, vol, h)
+    assert floor == pytest.approx(np.sqrt(np.mean(expected)), rel=0.02)  # 1 / mean(n) would be 3 % off
+    index = np.array([0.2, floor, 0.8])
+    same = np.asarray(tm.floor_corrected(index, floor, floor))
+    assert np.allclose(same, index)
+    swapped = np.asarray(tm.floor_corrected(index, floor, 0.3))
+    assert np.allclose(swapped**2, np.clip(index**2 - floor**2 + 0.09, 0.0, None))
+    assert np.asarray(tm.floor_corrected(0.1, 0.5, 0.2)) == 0.0  # below the floor: 0, not NaN
+    with pytest.raises(jg.ParameterError, match="draws"):
+        tm.random_placements(flow, n, rng, draws=0)

@@ -395,3 +395,34 @@ def soft_segregation_index(pts_t, small, volume, h: float = 5e-3, edge: float = 
         return _safe_sqrt(var / (cbar * (1.0 - cbar)))
 
     return jax.vmap(index)(pts_t)
+
+
+# ---- a random mixture's index (the finite-sample floor) -------------------------------------
+# A random mixture of n tracers per bin has a per-bin variance ~ P (1 - P) / n that a DEM bed
+# of packed spheres has too, but smaller (sub-Poisson counts). Sampling noise and segregation add
+# in variance, so a tracer I is compared with the DEM's as sqrt(I^2 - (I_r^2 - I_r,DEM^2)), with
+# I_r^2 the tracers' expected random-mixture I^2 (an ensemble mean: one placement's I scatters
+# by 8 % on seg40's 73 bins, experiments/c1d_tracer_fit.py's "random_spread") and I_r,DEM the DEM's.
+
+
+RANDOM_DRAWS = 64  # placements averaged for the random-mixture floor (8 % / sqrt(64): its I to 1 %)
+
+
+def random_placements(flow: FrozenFlow, n: int, rng: np.random.Generator, draws: int = RANDOM_DRAWS):
+    """``draws`` independent uniform placements of ``n`` tracers on the bed, ``(draws, n, 2)`` [m]."""
+    require(draws >= 1, "draws", draws, "an integer >= 1")
+    return np.stack([seed_bed(flow, n, rng) for _ in range(draws)])
+
+
+def random_mixture_index(placements, small, volume, h: float = 5e-3) -> float:
+    """The tracers' random-mixture segregation index sqrt(E[I^2]) on hard bins of side ``h`` [m]:
+    :func:`hard_segregation_index` averaged in square over independent ``placements`` ``(draws,
+    n, 2)`` (:func:`random_placements`) of the labelled tracers (``small``, ``volume``)."""
+    return float(np.sqrt(np.mean(hard_segregation_index(placements, small, volume, h) ** 2)))
+
+
+def floor_corrected(index, tracer_floor: float, dem_floor: float):
+    """The tracers' I with the DEM's random-mixture variance in place of their own:
+    ``sqrt(max(I^2 - (tracer_floor^2 - dem_floor^2), 0))`` (module comment above). NumPy or JAX."""
+    i2 = jnp.asarray(index) ** 2 - (tracer_floor**2 - dem_floor**2)
+    return _safe_sqrt(i2)
