@@ -21,34 +21,37 @@ random walk), saves every 0.05 s (the DEM's dumps).
 (a) drum40, coloured x < 0: M around P on hard 5 mm bins (the DEM's definition) for chi = 0 (the
 flow's own stretching: the floor) and a chi scan. (b) chi fitted to the DEM's M_aroundP_5mm over 3
 revolutions: optax Adam on log chi with the slope from central differences of step 0.1 (the
-same noise at every chi: common random numbers; ``adam_smoothed`` says why not jax.jvp), on
-the soft-binned M (bin edges ramped over 1 mm, so M is continuous in the positions; it
-approaches the hard bins as the ramp narrows). The fit is the iterate of lowest loss,
-reported with the RMSE of the hard-binned M and with the forward-mode (pathwise) slope there
-against the central differences (``slope_check``). (c) seg40: a random bidisperse
+same noise at every chi: common random numbers; ``adam_smoothed`` says why not jax.jvp) of
+the mean squared error of the hard-binned M, the DEM's own definition (a derivative-free
+slope needs no smooth proxy). The fit is the iterate of lowest loss, reported with its RMSE
+and with the forward-mode (pathwise) slope there of the soft-binned loss (bin edges ramped
+over 1 mm, so M is continuous in the positions; it approaches the hard bins as the ramp
+narrows) against its central differences (``slope_check``). (c) seg40: a random bidisperse
 mixture of 2 and 4 mm grains (volumes 1 : 8) on its own frozen flow, chi fixed at (b)'s value,
 D = chi gamma_dot dbar^2 with dbar the local volume-weighted mean diameter (Fan et al. 2014;
 ``tracer_mixing.mixture_diameter``: 3 mm in the random mixture, 1.5x drum40's grain), l_seg
 fitted the same way to the DEM's I_5mm over 4 revolutions (I as seg40's postproc: small volume fraction per
 bin, cbar the mean over bins). Like with like: a random mixture of point tracers gives I = 0.37
 on these bins against the DEM's 0.30 (packed spheres have sub-Poisson counts per bin); sampling
-noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_r,DEM^2)) with
-I_r their own random-mixture value at t0 and I_r,DEM the DEM's first value, and both curves
-start at the DEM's floor.
+noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_r,DEM^2))
+(``tracer_mixing.floor_corrected``) with I_r^2 their expected random-mixture I^2 (the mean over
+64 random placements on the bed, ``random_mixture_index``; the one seeded placement scatters)
+and I_r,DEM the DEM's first value (docs/theory.md section 9).
 
-Measured (full run, 2 cores beside two other jobs, ~12 min; the README's table; the default
+Measured (full run, 2 cores beside one other job, 11 min; the README's table; the default
 material): floor M = 0.13 / 0.31 / 0.39 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's
-own stretching of the colours; chi = 0.0224, RMSE 0.025; l_seg = 0.48 mm, RMSE 0.077 (the scan's
-0.65 mm gives 0.069: the soft loss and the hard-bin RMSE disagree there). The soft loss is
-smooth on the scale of the slope step (0.1 and 0.03 agree) but not below it: the scan
-brackets the minimum, Adam refines it.
+own stretching of the colours; chi = 0.0222, RMSE 0.024; l_seg = 0.465 mm, RMSE 0.046 (the
+hard-bin loss scatters by about 10 % between neighbouring iterates: the fit is the lowest of a
+noisy, flat-bottomed loss). The scan brackets the minimum, Adam refines it.
 
 Run:  python experiments/c1d_tracer_fit.py [--quick] [--out DIR] [--material-file FILE]
 (FILE: default mu_i_drum40.json, b1c_calibrate_mu_i.py's calibrated.json; or mu_i_glass_beads.json,
 nonlocal_glass_beads.json)
 Writes DIR/c1d/result.json, flow.h5 (the mechanics run), tracers.h5 (index curves),
 scan.png (M vs t for the chi scan), loss_chi.png (loss vs log10 chi, scan and Adam path),
-fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40).
+fit.png (fitted vs DEM), seg.png / loss_lseg.png (seg40), seg_core.png (seg40's binned small
+fraction at t = 0 and after 4 revolutions of the fit: the segregated core; the DEM data hold
+no particle positions to draw beside it, only I(t) and the mean velocity).
 """
 
 from __future__ import annotations
@@ -115,9 +118,10 @@ def rmse(a, b) -> float:
 
 
 def adam_smoothed(loss, x0: float, steps: int, lr: float, h: float = SLOPE_STEP):
-    """Adam on a scalar x (a log parameter) with the slope of ``loss`` from central differences of
-    step ``h`` (the same noise at every x: common random numbers), the step halving every 8
-    iterations (a constant step circles the minimum of this noisy, flat-bottomed loss).
+    """Adam on a scalar x (a log parameter) with the slope of ``loss`` (a float function of x)
+    from central differences of step ``h`` (the same noise at every x: common random numbers),
+    the step halving every 8 iterations (a constant step circles the minimum of this noisy,
+    flat-bottomed loss). So the loss needs no derivative: it is the DEM's own hard-bin index.
 
     Why not jax.jvp: for one draw of the noise the loss is rough on small scales (bin
     selections and mirrorings that flip with the parameter, and tangents of single tracers that
@@ -125,14 +129,14 @@ def adam_smoothed(loss, x0: float, steps: int, lr: float, h: float = SLOPE_STEP)
     drum40: -1.1 against the central differences' +0.008 at the fit, ``slope_check``); on the
     scale ``h`` it is smooth (h = 0.1 and 0.03 agree). Returns the history and ``x_best``, the
     iterate of lowest loss (the fit)."""
-    value = jax.jit(loss)
+    value = loss
     opt = optax.adam(optax.exponential_decay(lr, 8, 0.5))
     x = jnp.asarray(x0, jnp.float64)
     state = opt.init(x)
     xs, losses, slopes = [], [], []
     t = time.perf_counter()
     for _ in range(steps):
-        g = (value(x + h) - value(x - h)) / (2 * h)
+        g = jnp.asarray((value(x + h) - value(x - h)) / (2 * h), jnp.float64)
         xs.append(float(x))
         losses.append(float(value(x)))
         slopes.append(float(g))
@@ -179,18 +183,23 @@ def drum40(exp, flow, n_saves, fit_steps):
         row = scan[f"{chi:g}"]
         log(f"[c1d] chi {chi:g}: M hard {row['M_hard_at_rev']}, RMSE {row['rmse_hard']:.4f}")
 
-    def loss(log_chi):
+    def loss(log_chi):  # the fit's: hard bins, as the DEM's M
+        M = binned_mixing_index(np.asarray(traj_of(jnp.exp(log_chi))), red, H)
+        return float(np.mean((M - M_dem) ** 2))
+
+    def soft_loss(log_chi):  # differentiable, for slope_check only
         return jnp.mean((soft_M(jnp.exp(log_chi)) - M_dem) ** 2)
 
     # start from the best scanned chi (the scan brackets the minimum; Adam refines it)
-    best = min((c for c in CHI_SCAN if c > 0), key=lambda c: scan[f"{c:g}"]["loss_soft"])
+    best = min((c for c in CHI_SCAN if c > 0), key=lambda c: scan[f"{c:g}"]["rmse_hard"])
     hist = adam_smoothed(loss, np.log(best), fit_steps, 0.1)
     chi_fit = float(np.exp(hist["x_best"]))
-    check = slope_check(loss, np.log(chi_fit))
+    check = slope_check(soft_loss, np.log(chi_fit))
     log(f"[c1d] d loss / d log chi at the fit: forward mode {check['ad']:.4g}, central {check['fd']}")
     M_fit = binned_mixing_index(np.asarray(traj_of(chi_fit)), red, H)
     fit = {"chi": chi_fit, "rmse_hard": rmse(M_fit, M_dem),
-           "rmse_soft": float(np.sqrt(loss(jnp.log(chi_fit)))), "iterations": fit_steps, "slope_check": check,
+           "rmse_soft": float(np.sqrt(soft_loss(jnp.log(chi_fit)))), "iterations": fit_steps,
+           "slope_check": check,
            "wall_s": hist["wall_s"], "M_hard_at_rev": at_rev(t, M_fit, revs),
            "chi_history": np.exp(hist["x"]), "loss_history": hist["loss"], "slope_history": hist["slope"]}
     log(f"[c1d] chi fit {chi_fit:.4g}, RMSE hard {fit['rmse_hard']:.4f}, {hist['wall_s']:.1f} s")
@@ -203,7 +212,7 @@ def drum40(exp, flow, n_saves, fit_steps):
     plot.profile(exp.path("loss_chi.png"), None,
                  {"scan (soft-bin loss)": (np.log10(chis), [scan[f"{c:g}"]["loss_soft"] for c in chis]),
                   "scan (hard-bin MSE)": (np.log10(chis), [scan[f"{c:g}"]["rmse_hard"] ** 2 for c in chis]),
-                  "Adam path": (np.log10(fit["chi_history"]), hist["loss"])},
+                  "Adam path (hard bins)": (np.log10(fit["chi_history"]), hist["loss"])},
                  xlabel="log10 chi", ylabel="mean squared error of M vs DEM",
                  title="C1d: loss vs chi, and the Adam path")
     plot.index_curves(exp.path("fit.png"),
@@ -214,6 +223,20 @@ def drum40(exp, flow, n_saves, fit_steps):
                       title="C1d: fitted tracer M vs DEM drum40")
     dem_rev = at_rev(dem["t_since_colour_s"], dem["M_aroundP_5mm"], revs)
     return {"n_tracers": n, "dem_M_at_rev": dem_rev, "scan": scan, "fit": fit}, (t, M_fit, M_dem)
+
+
+def bin_fractions(pts, small, volume, bins):
+    """(small volume fraction, 1 where counted) per DEM bin of ``bins`` (a Grid of the 5 mm bins,
+    edges on multiples of h), bins of >= 3 tracers counted, as seg40's postproc."""
+    ij = np.floor((np.asarray(pts) - np.asarray(bins.origin)) / bins.dx).astype(int)
+    flat = np.ravel_multi_index(tuple(np.clip(ij, 0, np.asarray(bins.shape) - 1).T), bins.shape)
+    size = int(np.prod(bins.shape))
+    count = np.bincount(flat, minlength=size)
+    vt = np.bincount(flat, weights=volume, minlength=size)
+    vs = np.bincount(flat, weights=volume * small, minlength=size)
+    ok = count >= 3
+    c = np.where(ok, vs / np.where(ok, vt, 1.0), 0.0)
+    return c.reshape(bins.shape), ok.astype(float).reshape(bins.shape)
 
 
 def seg40(exp, flow, chi, n_saves, fit_steps):
@@ -262,24 +285,35 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
         curves[f"l_seg = {l_seg * 1e3:g} mm"] = (t / PERIOD, I_hard)
         log(f"[c1d] l_seg {l_seg:g}: I {scan[f'{l_seg:g}']['I_hard_at_rev']}")
 
-    def loss(log_l):
-        traj = traj_of(jnp.exp(log_l))
-        return jnp.mean((soft_corrected(traj) - I_dem) ** 2)
+    def loss(log_l):  # the fit's: hard bins, as the DEM's I
+        I_hard = corrected(tm.hard_segregation_index(np.asarray(traj_of(jnp.exp(log_l))), small, vol, H))
+        return float(np.mean((I_hard - I_dem) ** 2))
 
-    best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["loss_soft"])
+    def soft_loss(log_l):  # differentiable, for slope_check only
+        return jnp.mean((soft_corrected(traj_of(jnp.exp(log_l))) - I_dem) ** 2)
+
+    best = min((v for v in LSEG_SCAN if v > 0), key=lambda v: scan[f"{v:g}"]["rmse_hard"])
     hist = adam_smoothed(loss, np.log(best), fit_steps, 0.1)
     l_fit = float(np.exp(hist["x_best"]))
-    check = slope_check(loss, np.log(l_fit))
+    check = slope_check(soft_loss, np.log(l_fit))
     log(f"[c1d] d loss / d log l_seg at the fit: forward mode {check['ad']:.4g}, central {check['fd']}")
-    I_fit = corrected(tm.hard_segregation_index(np.asarray(traj_of(l_fit)), small, vol, H))
+    traj_fit = np.asarray(traj_of(l_fit))
+    I_fit = corrected(tm.hard_segregation_index(traj_fit, small, vol, H))
     curves[f"l_seg = {l_fit * 1e3:.3g} mm (fit)"] = (t / PERIOD, I_fit)
+    bins = jg.Grid((int(round(2 * RADIUS / H)),) * 2, H, origin=(-RADIUS, -RADIUS))
+    plot.concentration_maps(exp.path("seg_core.png"), bins,
+                            {"t = 0: the random mixture": bin_fractions(traj_fit[0], small, vol, bins),
+                             f"{t[-1] / PERIOD:g} rev, l_seg = {l_fit * 1e3:.3g} mm":
+                                 bin_fractions(traj_fit[-1], small, vol, bins)},
+                            clabel="small volume fraction per 5 mm bin [-]")
     plot.index_curves(exp.path("seg.png"), curves, ylabel="I, 5 mm bins (tracers, floor-corrected)",
                       xlabel="revolutions", reference=("DEM seg40", dem["revolutions"], dem["I_5mm"]),
                       title=f"C1d: seg40 tracers (chi = {chi:.3g})")
     ls = np.array([v for v in LSEG_SCAN if v > 0])
     plot.profile(exp.path("loss_lseg.png"), None,
                  {"scan (soft-bin loss)": (np.log10(ls), [scan[f"{v:g}"]["loss_soft"] for v in ls]),
-                  "Adam path": (np.log10(np.exp(hist["x"])), hist["loss"])},
+                  "scan (hard-bin MSE)": (np.log10(ls), [scan[f"{v:g}"]["rmse_hard"] ** 2 for v in ls]),
+                  "Adam path (hard bins)": (np.log10(np.exp(hist["x"])), hist["loss"])},
                  xlabel="log10 l_seg [m]", ylabel="mean squared error of I vs DEM",
                  title="C1d: seg40 loss vs l_seg")
     fit = {"l_seg_m": l_fit, "rmse_hard": rmse(I_fit, I_dem), "iterations": fit_steps, "slope_check": check,
