@@ -35,8 +35,11 @@ Full mode runs one revolution per case (at the case's own speed), quick mode a t
 ``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
 
 Run:  python experiments/robustness_matrix.py [--quick] [--out DIR]
+          [--case NAME [--case NAME ...] [--field-limiter vanleer]]
 Writes DIR/robustness/result.json (one record per case) and the table: docs/robustness.md in
-full mode, DIR/robustness/robustness.md in quick mode.
+full mode, DIR/robustness/robustness.md in quick mode. With --case only the named cases run
+and their rows are printed (docs/robustness.md is left as it is); --field-limiter then swaps
+the flow cases' remap limiter of stress, velocity and concentrations (a diagnostic).
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ import numpy as np
 from common import log, plain, start
 
 import jaxgran as jg
+from jaxgran.core.scheme import LIMITERS
 from jaxgran.fit.targets import surface_angle
 from jaxgran.mechanics.lagrangian import stable_dt
 from jaxgran.run.driver import setup
@@ -393,16 +397,21 @@ def measure(rec: Record, traj, flow: bool, precision: str) -> None:
         v.append(_first_violation(f"evf outside [0, 1 + {EVF_TOL:g}]", out, t, evf))
 
 
-def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True) -> Record:
+def run_case(case: Case, fraction: float = 1.0, with_gradient: bool = True,
+             field_limiter: str | None = None) -> Record:
     """Run ``case`` for ``fraction`` of a revolution (at its own speed) and check the criteria:
     outcome "ok" (all hold), "refused" (a ParameterError before the run: the model or the
     scene does not take these inputs) or "failed" (a criterion broken, an instability or any
-    other exception)."""
+    other exception). ``field_limiter``: for the flow cases, the remap limiter of stress,
+    velocity and concentrations in place of the scene's (a diagnostic, not the matrix's)."""
     rec = Record(case.name, case.kind, case.varied, case.expect, note=case.note)
     t0 = time.perf_counter()
     try:
         params = case.base.replace(**dict(case.changes))
         scene = scene_of(case, params)
+        if field_limiter is not None and case.kind != "transport":
+            scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion,
+                                                                          field_limiter=field_limiter))
         rec.t_end, rec.dt = fraction * case.period(params), scene.dt
         n_steps = math.ceil(rec.t_end / SAVES / scene.dt - 1e-9) * SAVES
         rec.steps = n_steps
@@ -626,8 +635,33 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
     return "\n".join(out)
 
 
+def options(parser):
+    parser.add_argument("--case", action="append", metavar="NAME",
+                        help="run only this case (repeatable): prints its row, leaves docs/robustness.md")
+    parser.add_argument("--field-limiter", choices=LIMITERS, default=None,
+                        help="with --case: the flow cases' remap limiter of stress, velocity and "
+                             "concentrations (default: the scene's, superbee)")
+
+
+def run_only(exp, names, field_limiter):
+    """The rows of the named cases, printed (a diagnostic run)."""
+    known = {c.name: c for c in CASES}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown case(s) {unknown}; the cases are: {sorted(known)}")
+    records = [run_case(known[n], 0.1 if exp.quick else 1.0, field_limiter=field_limiter) for n in names]
+    print(table(records))
+    for r in records:
+        print(f"{r.name}: {r.outcome}; max c - 1 = {r.c_max - 1 if r.c_max is not None else None}; "
+              f"species error {r.species_error:.2g}; {r.message[:300]}")
+    exp.finish({"field_limiter": field_limiter, "records": [plain(vars(r)) for r in records]})
+
+
 def main():
-    exp = start(__file__, __doc__)
+    exp = start(__file__, __doc__, options)
+    if exp.args.case:
+        run_only(exp, exp.args.case, exp.args.field_limiter)
+        return
     fraction = 0.1 if exp.quick else 1.0
     records = []
     for i, case in enumerate(CASES):
