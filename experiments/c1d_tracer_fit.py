@@ -126,19 +126,18 @@ def adam_smoothed(loss, x0: float, steps: int, lr: float, h: float = SLOPE_STEP)
     Why not jax.jvp: for one draw of the noise the loss is rough on small scales (bin
     selections and mirrorings that flip with the parameter, and tangents of single tracers that
     grow over a revolution), so the pathwise slope of 3 revolutions is not the loss's (on
-    drum40: -1.1 against the central differences' +0.008 at the fit, ``slope_check``); on the
-    scale ``h`` it is smooth (h = 0.1 and 0.03 agree). Returns the history and ``x_best``, the
-    iterate of lowest loss (the fit)."""
-    value = loss
+    drum40's soft-bin loss at the fit: -0.22 against central differences of 8e-5 / -1e-4 with
+    h = 0.1 / 0.03, ``slope_check``); on the scale ``h`` it is smooth. Returns the history and
+    ``x_best``, the iterate of lowest loss (the fit)."""
     opt = optax.adam(optax.exponential_decay(lr, 8, 0.5))
     x = jnp.asarray(x0, jnp.float64)
     state = opt.init(x)
     xs, losses, slopes = [], [], []
     t = time.perf_counter()
     for _ in range(steps):
-        g = jnp.asarray((value(x + h) - value(x - h)) / (2 * h), jnp.float64)
+        g = jnp.asarray((loss(x + h) - loss(x - h)) / (2 * h), jnp.float64)
         xs.append(float(x))
-        losses.append(float(value(x)))
+        losses.append(float(loss(x)))
         slopes.append(float(g))
         update, state = opt.update(g, state)
         x = optax.apply_updates(x, update)
@@ -319,7 +318,9 @@ def seg40(exp, flow, chi, n_saves, fit_steps):
     fit = {"l_seg_m": l_fit, "rmse_hard": rmse(I_fit, I_dem), "iterations": fit_steps, "slope_check": check,
            "wall_s": hist["wall_s"], "I_hard_at_rev": at_rev(t, I_fit, revs),
            "l_seg_history": np.exp(hist["x"]), "loss_history": hist["loss"]}
-    log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}")
+    path = np.sqrt(hist["loss"])
+    log(f"[c1d] l_seg fit {l_fit:.3g} m, I {fit['I_hard_at_rev']}; RMSE along the Adam path "
+        f"{path.min():.3f}-{path.max():.3f}")
     return {"n_small": ns, "n_large": nl, "chi": chi, "I_random_mixture": floor,
             "I_random_mixture_soft": floor_soft, "I_seeded_t0": I_seeded, "random_draws": tm.RANDOM_DRAWS,
             "random_spread": float(np.std(per_draw) / np.mean(per_draw)),
