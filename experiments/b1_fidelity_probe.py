@@ -16,7 +16,7 @@ elastic limit at the E of the row (so dt follows E, see scenes.drum).
 
 Run:  python experiments/b1_fidelity_probe.py [--quick] [--dx 5e-3 3.5e-3] [--E 1e5 1e6]
           [--revs 2] [--phi 25] [--mu 0.3] [--stick] [--material mu_i] [--hourglass 0]
-          [--bulk-viscosity 0] [--field-limiter vanleer] [--dt-factor 0.316]
+          [--bulk-viscosity 0] [--field-limiter superbee] [--dt-factor 0.316]
           [--approach-width 0] [--slip-width 0] [--loose-width 0] [--saves-per-rev 80] [--fill 0.4]
           [--thinc 3.5]
 Prints a table (under each row: how the bed more than 15 mm below the surface turns,
@@ -53,7 +53,7 @@ def probe(*args, **kw) -> dict:
 
 def run(dx: float, E: float, revs: float, phi: float, mu: float, rpm: float = 15.0,
         stick: bool = False, staircase: bool = False, material: str = "mohr_coulomb",
-        hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter=None,
+        hourglass: float = 0.05, bulk_viscosity: float = 0.06, field_limiter: str = "vanleer",
         dt_factor: float = 1.0, material_params: dict | None = None, approach_width: float = 0.0,
         slip_width: float = 0.0, loose_width: float = 0.0, saves_per_rev: int = 80, fill: float = 0.4,
         thinc: float = jg.scenes.FLOW_THINC):
@@ -160,7 +160,8 @@ def main(argv=None):
                     help="mohr_coulomb, drucker_prager, mu_i or nonlocal")
     ap.add_argument("--hourglass", type=float, default=0.05, help="viscous hourglass coefficient [-]")
     ap.add_argument("--bulk-viscosity", type=float, default=0.06, help="linear bulk viscosity b1 [-]")
-    ap.add_argument("--field-limiter", default=None, help="remap limiter of the fields (default: superbee)")
+    ap.add_argument("--field-limiter", default="vanleer",
+                    help="remap limiter of the fields (default vanleer; superbee until 2026-12-24)")
     ap.add_argument("--dt-factor", type=float, default=1.0, help="step = this times the default step")
     ap.add_argument("--thinc", type=float, default=jg.scenes.FLOW_THINC,
                     help="THINC steepness of the free surface (0: superbee only, the rows before THINC)")

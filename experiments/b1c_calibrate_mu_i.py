@@ -2,7 +2,7 @@
 numerical settings of b1_convergence.py.
 
 Numerical settings (fixed, not fitted): dx = 2 mm (= d_p), E = 1e5 Pa, dt 0.9 of its elastic
-limit, float64, the flow scenes' remap (superbee fields, THINC free surface), the drum40
+limit, float64, the flow scenes' remap (van Leer fields, superbee + THINC free surface), the drum40
 geometry (D = 0.07 m, 15 rpm, wall friction mu = 0.3, bulk density 930 kg/m^3, grains
 d_p = 2 mm of rho_s = 1500 kg/m^3), filled with drum40's mass at that density
 (``common.dem_fill``: 0.375; the DEM's 40 % chord holds a looser packing, docs/theory.md

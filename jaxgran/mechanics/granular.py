@@ -82,7 +82,11 @@ class GranularMechanics(Motion):
         confining_pressure: an isotropic compression [Pa] added to the initial stress of every
             filled cell (a layer between rigid walls that hold it, e.g. a shear cell's plates).
         field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
-            velocity (default: the scheme's, which remaps the material fraction).
+            velocity: ``"vanleer"`` (the default), a smooth-field limiter; None: the scheme's,
+            which remaps the material fraction (superbee in the flow scenes). The compressive
+            limiters (superbee, MC) terrace smooth profiles and, in float32, let a
+            concentration climb past 1 in a compressed cell beside a colour front (3.1e-5 in
+            the hard-case matrix's mu(I) 95 % fill case); van Leer does neither.
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
             default), which damps the volumetric ringing of the elastic bed.
         loose_fill: critical fill [-]: a cell filled less than this is disconnected and its
@@ -155,7 +159,7 @@ class GranularMechanics(Motion):
     safety: float = 0.5
     geostatic: bool = True
     confining_pressure: float = 0.0
-    field_limiter: str | None = None
+    field_limiter: str | None = "vanleer"
     bulk_viscosity: float = 0.06
     loose_fill: float = 0.5
     body_contact: str = "coulomb"

@@ -91,8 +91,9 @@ FLOW_THINC = 3.5
 
 
 def _flow_scheme(scheme):
-    """The flow scenes' default: superbee for the fields the remap carries, THINC (steepness
-    :data:`FLOW_THINC`) for the material fraction (see :func:`drum`)."""
+    """The flow scenes' default remap of the material fraction: superbee with a THINC free
+    surface (steepness :data:`FLOW_THINC`); the fields it carries (stress, velocity,
+    concentrations) use ``GranularMechanics.field_limiter``, van Leer (see :func:`drum`)."""
     return _scheme(scheme, limiter="superbee", thinc=FLOW_THINC)
 
 
@@ -242,8 +243,10 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
     ``"random"`` one).
 
-    The default remap carries the fields with superbee and the material fraction with THINC
-    (:func:`_flow_scheme`): at the flow step's Courant numbers (~1e-3) a less compressive
+    The default remap carries the material fraction with superbee and a THINC surface
+    (:func:`_flow_scheme`) and the fields with van Leer (``GranularMechanics.field_limiter``;
+    superbee before 2026-12-24: the calibrated drum's top speed -9 %, no float32 overshoot).
+    For the material fraction: at the flow step's Courant numbers (~1e-3) a less compressive
     limiter smears the free surface over several cells within a revolution, and the smeared,
     partly filled cells carry stress like a dense bed (a load-bearing halo that lifts the bed
     off the wall and stops it from rolling); superbee alone still holds the rolling drum's
