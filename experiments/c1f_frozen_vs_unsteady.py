@@ -49,30 +49,13 @@ def main():
     cal = json.loads(CALIBRATION.read_text())
     params = jg.Params(**cal["params"]).replace(rpm=15.0, fill=dem_fill("drum40"), E=E)
     scene, dx = flow_scene(DIAMETER, params, cal["numerical"])
-    save = TRACER_DT * PER_SAVE
-    per_rev = int(round(PERIOD / save))  # one compiled chunk per revolution, compiled by the spin-up
-    spin = jg.simulate(scene, params, PERIOD, save, chunk_saves=per_rev, progress=False)
-    clock = time.perf_counter()
-    follow = jg.simulate(scene, params, revs * PERIOD, save, chunk_saves=per_rev, progress=False,
-                         initial_state=spin.final)
-    flow_s_per_rev = (time.perf_counter() - clock) / revs
-    frozen = tm.frozen_flow(_head(follow, 0.5 * PERIOD), 0.5 * PERIOD, radius=0.5 * DIAMETER)
-    unsteady = tm.unsteady_flow(follow, float(follow.t[0]), SMOOTH, radius=0.5 * DIAMETER)
-    n_saves = int(round(revs * PERIOD / save))
-    pts = tm.seed_bed(frozen, N_GRAINS, np.random.default_rng(0))
-    key = jax.random.PRNGKey(0)
-    curves, table, wall = {}, {}, {}
+    run = frozen_and_unsteady(scene, params, revs)
+    curves = {f"tracers, {name} flow": (t / PERIOD, M) for name, (t, M) in run["curves"].items()}
+    table = {name: {f"{n}": float(np.interp(n * PERIOD, t, M)) for n in range(1, revs + 1)}
+             for name, (t, M) in run["curves"].items()}
+    wall, flow_s_per_rev, save = run["tracer_s_per_rev"], run["flow_s_per_rev"], run["save_s"]
+    per_rev = int(round(PERIOD / save))
     dem = dem_csv("drum40/drum40_mixing_extra.csv")
-    for name, flow in (("frozen", frozen), ("unsteady", unsteady)):
-        run = jax.jit(lambda p, f: tm.run(p, f, key, TRACER_DT, PER_SAVE, n_saves, params.chi, params.d_p))
-        run(pts, flow).block_until_ready()  # compile
-        clock = time.perf_counter()
-        traj = np.asarray(run(pts, flow))
-        wall[name] = (time.perf_counter() - clock) / revs
-        M = np.asarray(binned_mixing_index(traj, pts[:, 0] < 0, 5e-3))
-        t = np.arange(n_saves + 1) * save
-        curves[f"tracers, {name} flow"] = (t / PERIOD, M)
-        table[name] = {f"{n}": float(np.interp(n * PERIOD, t, M)) for n in range(1, revs + 1)}
     diff = {k: table["unsteady"][k] - table["frozen"][k] for k in table["frozen"]}
     # single saves carry the binned index's sampling scatter; the curves compared as a whole:
     (_, m_f), (_, m_u) = curves["tracers, frozen flow"], curves["tracers, unsteady flow"]
@@ -101,6 +84,42 @@ def main():
                 "tracer_s_per_rev": wall, "flow_solver_s_per_rev": flow_s_per_rev,
                 "flow_over_frozen_cost": flow_s_per_rev / wall["frozen"], "smooth_s": SMOOTH,
                 "dx_m": dx, "params": params.to_dict()})
+
+
+def frozen_and_unsteady(scene, params, revs: int) -> dict:
+    """drum40's mixing after ``revs`` revolutions with tracers both ways (module docstring):
+    the flow solver turns one revolution from rest (also compiling it), then ``revs`` more,
+    timed; tracers follow the frozen mean flow of the first half revolution after the spin-up
+    and the unsteady flow of every save, each compiled first, then timed.
+
+    Returns {"curves": {"frozen" | "unsteady": (t [s], M around P on 5 mm bins)},
+    "tracer_s_per_rev": {...} [s], "flow_s_per_rev" [s], "spin_s" (the spin-up's wall clock,
+    compilation included) [s], "save_s" [s]}."""
+    save = TRACER_DT * PER_SAVE
+    per_rev = int(round(PERIOD / save))  # one compiled chunk per revolution, compiled by the spin-up
+    clock = time.perf_counter()
+    spin = jg.simulate(scene, params, PERIOD, save, chunk_saves=per_rev, progress=False)
+    spin_s = time.perf_counter() - clock
+    clock = time.perf_counter()
+    follow = jg.simulate(scene, params, revs * PERIOD, save, chunk_saves=per_rev, progress=False,
+                         initial_state=spin.final)
+    flow_s_per_rev = (time.perf_counter() - clock) / revs
+    frozen = tm.frozen_flow(_head(follow, 0.5 * PERIOD), 0.5 * PERIOD, radius=0.5 * DIAMETER)
+    unsteady = tm.unsteady_flow(follow, float(follow.t[0]), SMOOTH, radius=0.5 * DIAMETER)
+    n_saves = int(round(revs * PERIOD / save))
+    pts = tm.seed_bed(frozen, N_GRAINS, np.random.default_rng(0))
+    key = jax.random.PRNGKey(0)
+    curves, wall = {}, {}
+    for name, flow in (("frozen", frozen), ("unsteady", unsteady)):
+        run = jax.jit(lambda p, f: tm.run(p, f, key, TRACER_DT, PER_SAVE, n_saves, params.chi, params.d_p))
+        run(pts, flow).block_until_ready()  # compile
+        clock = time.perf_counter()
+        traj = np.asarray(run(pts, flow))
+        wall[name] = (time.perf_counter() - clock) / revs
+        M = np.asarray(binned_mixing_index(traj, pts[:, 0] < 0, 5e-3))
+        curves[name] = (np.arange(n_saves + 1) * save, M)
+    return {"curves": curves, "tracer_s_per_rev": wall, "flow_s_per_rev": flow_s_per_rev,
+            "spin_s": spin_s, "save_s": save}
 
 
 def _head(traj, window):
