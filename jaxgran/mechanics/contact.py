@@ -24,6 +24,7 @@ from ..core.grid import Grid
 from ..core.smooth import smooth_relu
 
 
+@jax.named_call
 def _normals(sdf, x):
     """Unit outward normals of the body (grad of its SDF) at points ``x`` (tuple of arrays)."""
     grad = jax.grad(lambda *p: sdf(p), argnums=tuple(range(len(x))))
@@ -34,6 +35,7 @@ def _normals(sdf, x):
     return g / norm
 
 
+@jax.named_call
 def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | None = None,
                   also=None, stick: bool = False, approach_width: float = 0.0,
                   slip_width: float = 0.0):
@@ -90,6 +92,7 @@ def apply_contact(vel, mass, grid: Grid, sdf, body_vel, mu, dt, band: float | No
     return new, force_on_body, (touching & (vn < 0))[..., 0]
 
 
+@jax.named_call
 def torque(force, grid: Grid, center, axis: int = 2):
     """Moment [N m (per unit depth in 2D)] of nodal forces about ``center``, about +z in 2D
     (or about ``axis`` in 3D)."""

@@ -22,6 +22,7 @@ from ..transport import advection as remap
 from .lagrangian import nodal_mass
 
 
+@jax.named_call
 def face_velocities(vel, grid: Grid):
     """Normal velocity [m/s] on every face: the mean of the face's nodes (2 in 2D, 4 in 3D)."""
     out = []

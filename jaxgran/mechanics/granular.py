@@ -212,6 +212,7 @@ class GranularMechanics(Motion):
         """Refuse a motion that does not fit ``grid``."""
         require(len(self.gravity) == grid.dim, "gravity", self.gravity, f"{grid.dim} components [m/s^2]")
 
+    @jax.named_call
     def solid(self, grid: Grid):
         """Cells inside a body of fixed shape (walls); their faces carry no flux. Moving
         blades act through contact only."""

@@ -22,8 +22,10 @@ import dataclasses
 import itertools
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from ..core import stencils
 from ..core.grid import Grid
@@ -118,21 +120,27 @@ def gather(nodal, grid: Grid):
 
 def scatter(per_corner, grid: Grid):
     """Sum per-cell corner contributions ``(*shape, 2^dim, ...)`` onto the nodes. On a periodic
-    axis the first and last node planes are one node: their sums are added and copied to both."""
-    out = jnp.zeros(grid.node_shape + per_corner.shape[grid.dim + 1:], per_corner.dtype)
-    for k, c in enumerate(_corners(grid.dim)):
-        out = out.at[_corner_slice(grid, c)].add(per_corner[(slice(None),) * grid.dim + (k,)])
-    for a in range(grid.dim):
+    axis the first and last node planes are one node: their sums are added and copied to both.
+
+    Each corner's contributions are zero-padded to the node shape and the padded arrays added
+    in corner order (one fusable elementwise pass, where an indexed ``.at[].add`` per corner is
+    a scatter XLA runs as its own kernel; the same sums in the same order)."""
+    d = grid.dim
+    trailing = per_corner.shape[d + 1:]
+    out = None
+    for k, c in enumerate(_corners(d)):
+        widths = [(ci, 1 - ci) for ci in c] + [(0, 0)] * len(trailing)
+        part = jnp.pad(per_corner[(slice(None),) * d + (k,)], widths)
+        out = part if out is None else out + part
+    for a in range(d):
         if grid.periodic[a]:
             n = grid.shape[a]
-            first: list[slice | int] = [slice(None)] * out.ndim
-            last = list(first)
-            first[a], last[a] = 0, n
-            both = out[tuple(first)] + out[tuple(last)]
-            out = out.at[tuple(first)].set(both).at[tuple(last)].set(both)
+            both = lax.slice_in_dim(out, 0, 1, axis=a) + lax.slice_in_dim(out, n, n + 1, axis=a)
+            out = jnp.concatenate([both, lax.slice_in_dim(out, 1, n, axis=a), both], axis=a)
     return out
 
 
+@jax.named_call
 def nodal_mass(evf, rho, grid: Grid):
     """Lumped nodal mass [kg per unit depth in 2D]: each cell's ``rho evf V`` shared equally by
     its corners."""
@@ -140,11 +148,13 @@ def nodal_mass(evf, rho, grid: Grid):
     return scatter(jnp.repeat(cell[..., None], 2**grid.dim, axis=-1), grid)
 
 
+@jax.named_call
 def velocity_gradient(vel, grid: Grid):
     """L_ij = dv_i/dx_j at the cell centres [1/s], ``(*shape, dim, dim)``."""
     return jnp.einsum("...ki,kj->...ij", gather(vel, grid), jnp.asarray(shape_gradients(grid), vel.dtype))
 
 
+@jax.named_call
 def internal_force(stress, evf, grid: Grid):
     """Nodal internal forces [N (per unit depth in 2D)], ``(*node_shape, dim)``:
     ``f_a = -sum_cells evf V sigma . grad N_a``."""
@@ -154,6 +164,7 @@ def internal_force(stress, evf, grid: Grid):
     return scatter(per_corner * (evf * grid.cell_volume)[..., None, None], grid)
 
 
+@jax.named_call
 def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
     """Viscous hourglass control: nodal forces ``-k Gamma (Gamma . v)`` per mode, with
     ``k = coefficient rho c evf dx^(dim-1)`` [kg/s per unit depth in 2D]."""
@@ -241,6 +252,7 @@ def fluidity_neighbours(g, live, grid: Grid):
     return total, count
 
 
+@jax.named_call
 def constitutive(stress, L, dt, params, material: str):
     """Stress update over ``dt`` [s] from the velocity gradient ``L`` with the Jaumann rate.
 
@@ -284,6 +296,7 @@ def nonlocal_constitutive(stress, L, dt, params, fluidity, live, grid: Grid):
     return res.stress, res.deps_eq, res.gamma_dot_p, res.fluidity
 
 
+@jax.named_call
 def lagrangian_step(
     state: MechanicsState,
     evf,

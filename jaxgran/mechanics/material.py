@@ -128,11 +128,17 @@ def compliance(dstress, K, G):
     return deviator(dstress) / (2.0 * G) + vol / (9.0 * K)
 
 
+def _to_3x3(a):
+    """A (..., d, d) matrix (d = 2 or 3) in the upper-left block of a (..., 3, 3) one, zeros elsewhere."""
+    d = a.shape[-1]
+    return jnp.pad(a, [(0, 0)] * (a.ndim - 2) + [(0, 3 - d), (0, 3 - d)])
+
+
 def rate_and_spin(vel_grad):
     """Strain rate (stored form, zz = 0 in plane strain) [1/s] and spin W = (L - L^T)/2 [1/s] of
     the velocity gradient L_ij = d v_i / d x_j, shape (..., d, d) with d = 2 or 3."""
     d = vel_grad.shape[-1]
-    full = jnp.zeros(vel_grad.shape[:-2] + (3, 3), vel_grad.dtype).at[..., :d, :d].set(vel_grad)
+    full = _to_3x3(vel_grad)
     rate = _from_tensor(0.5 * (full + jnp.swapaxes(full, -1, -2)), 4 if d == 2 else 6)
     return rate, 0.5 * (vel_grad - jnp.swapaxes(vel_grad, -1, -2))
 
@@ -143,7 +149,7 @@ def jaumann_rotation(stress, spin, dt):
     n, d = n_components(stress), spin.shape[-1]
     if d != (2 if n == 4 else 3):
         raise ValueError(f"spin must be (..., {2 if n == 4 else 3}, same) for {n} stress components")
-    w = jnp.zeros(spin.shape[:-2] + (3, 3), spin.dtype).at[..., :d, :d].set(spin)
+    w = _to_3x3(spin)
     s = _to_tensor(stress)
     return stress + jnp.asarray(dt)[..., None] * _from_tensor(w @ s - s @ w, n)
 

@@ -35,10 +35,15 @@ def n_components(v) -> int:
 
 def to_tensor(v):
     """Full symmetric (3, 3) tensor from the stored components."""
-    out = jnp.zeros(v.shape[:-1] + (3, 3), v.dtype)
-    for k, (i, j) in enumerate(_INDEX[n_components(v)]):
-        out = out.at[..., i, j].set(v[..., k]).at[..., j, i].set(v[..., k])
-    return out
+    n = n_components(v)
+    where = {ij: k for k, ij in enumerate(_INDEX[n])}
+    zero = jnp.zeros(v.shape[:-1], v.dtype)
+
+    def entry(i, j):
+        k = where.get((min(i, j), max(i, j)))
+        return zero if k is None else v[..., k]
+
+    return jnp.stack([jnp.stack([entry(i, j) for j in range(3)], -1) for i in range(3)], -2)
 
 
 def from_tensor(t, n: int):
@@ -160,12 +165,14 @@ def _isotropic_3d_jvp(fn, primals, tangents):
     df = jax.jvp(lambda s_, p_: fn(s_, p_)[0], (s, params), (ds, dparams))[1]
     # off-diagonal coefficients (f_i - f_j) / (s_i - s_j), or the pair limit when s_i ~ s_j
     tol = jnp.sqrt(jnp.finfo(t.dtype).eps) * jnp.max(jnp.abs(s), -1) + jnp.finfo(t.dtype).tiny
-    theta = jnp.zeros(dt_p.shape, dt_p.dtype)
+    th = {}
     for k, (i, j) in enumerate(_PAIRS):
         gap = s[..., i] - s[..., j]
         far = gap > tol
-        th = jnp.where(far, (f[..., i] - f[..., j]) / jnp.where(far, gap, 1.0), limit[..., k])
-        theta = theta.at[..., i, j].set(th).at[..., j, i].set(th)
+        ratio = (f[..., i] - f[..., j]) / jnp.where(far, gap, 1.0)
+        th[i, j] = th[j, i] = jnp.where(far, ratio, limit[..., k])
+    zero = jnp.zeros(s.shape[:-1], s.dtype)
+    theta = jnp.stack([jnp.stack([th.get((i, j), zero) for j in range(3)], -1) for i in range(3)], -2)
     dout_p = theta * dt_p + jnp.einsum("...i,ij->...ij", df, jnp.eye(3, dtype=t.dtype))
     out = jnp.einsum("...ik,...k,...jk->...ij", vec, f, vec)
     dout = jnp.einsum("...ik,...kl,...jl->...ij", vec, dout_p, vec)
