@@ -254,6 +254,30 @@ def fusions(timer: Timer) -> int:
     return timer.compiled.as_text().count(", kind=k")
 
 
+PART_NAMES = ("lagrangian_step", "apply_contact", "torque", "nodal_mass", "face_velocities", "remap_step",
+              "solid")
+
+
+def hlo_counts(timer: Timer) -> dict:
+    """Fused kernels and custom calls in the compiled loop, and the fusions per part of the step
+    (by the ``jax.named_call`` names the mechanics carry in the HLO metadata: the first part
+    named on a fusion's op path; ``other``: none), counting both branches of each ``lax.cond``
+    (the remap's two sweep orders: one of them runs per step)."""
+    import re
+
+    text = timer.compiled.as_text()
+    parts: dict[str, int] = {}
+    for line in text.splitlines():
+        if " fusion(" not in line or ", kind=k" not in line:
+            continue
+        m = re.search(r'op_name="([^"]*)"', line)
+        path = m.group(1).split("/") if m else []
+        part = next((p for p in path if p in PART_NAMES), "other")
+        parts[part] = parts.get(part, 0) + 1
+    return {"fusions": sum(parts.values()), "custom_calls": text.count("custom-call("),
+            "fusions_per_part": parts}
+
+
 def rebind(timer: Timer, args) -> Timer:
     """``timer``'s compiled loop on other arguments of the same shapes and dtypes (here another
     E and dt): the same executable, no recompilation, no samples yet."""
@@ -409,6 +433,12 @@ def main(argv=None) -> dict:
               f"{r['fraction_of_triad']:>8.4f} {r['fraction_of_in_cache_triad']:>8.4f} {r['fusions']:>7d}"
               + ("" if r["finite"] else "  NON-FINITE") + ("" if r["dtype_kept"] else "  DTYPE CHANGED"))
 
+    counts = hlo_counts(b1_flow["float32"][1])
+    print(f"\nFlow step, drum {1e3 * B1_DX:g} mm float32: {counts['fusions']} fusions (both branches of each "
+          f"cond), {counts['custom_calls']} custom calls; per part: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts["fusions_per_part"].items(),
+                                                     key=lambda kv: -kv[1])))
+
     bd, b1_coupled, b1_args = breakdown(B1_DX, target_s, 2 * repeats, b1_flow["float32"][1],
                                         with_phase=not quick)
     print(f"\nCoupled step {COUPLED}, drum {1e3 * B1_DX:g} mm {'x'.join(map(str, bd['shape']))} float32: "
@@ -470,7 +500,7 @@ def main(argv=None) -> dict:
                          "array the flow step changes read and written once; 72 B/cell (2D) and 96 B/cell "
                          "(3D) in float32, twice that in float64",
         "float32_runs": "with jax_enable_x64 off (under x64 the float32 flow step promotes eps_p to float64)",
-        "triad": triads, "runs": runs, "breakdown": bd, "b1": b1,
+        "triad": triads, "runs": runs, "b1_flow_step_hlo": counts, "breakdown": bd, "b1": b1,
         "summary": {
             "mcell_updates_per_s": {f"{fmt_case(r)} {r['dtype']}": r["cell_updates_per_s"] / 1e6
                                     for r in runs},
