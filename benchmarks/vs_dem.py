@@ -13,9 +13,9 @@ their ratio, and how close each jaxgran mode gets to the DEM's mixing curve (iss
    second of the rolling drum; the whole process's wall clock over the whole simulated time is
    the reference README's definition (568 s for 16.5 s). The same at the literature's 1.3 mm
    grains (``dp = dp2 = 1.3 mm``, dt = 1e-5 s, the step scaled with the Rayleigh time;
-   3.6 times the grains), skipped with ``--quick``. Without ``liggghts`` on PATH this part
-   prints why and is skipped (``apt-get install liggghts``: Debian's LIGGGHTS-PUBLIC 3.8.0,
-   the reference's build).
+   3.6 times the grains; the quick stage lengths), skipped with ``--quick``. Without
+   ``liggghts`` on PATH this part prints why and is skipped (``apt-get install liggghts``:
+   Debian's LIGGGHTS-PUBLIC 3.8.0, the reference's build).
 2. jaxgran on the same drum, the prediction pipeline's settings (``experiments/predict_drum.py``:
    the calibrated flow material and chi of ``experiments/calibrated_params.json``, dx = d_p =
    2 mm, E = 1e5 Pa, float64, drum40's mass) through ``c1f_frozen_vs_unsteady.frozen_and_unsteady``:
@@ -165,7 +165,7 @@ def main(argv=None) -> dict:
     else:
         figures["dem"] = {"2mm": run_dem(dem_variables(quick=a.quick))}
         if not a.quick:
-            figures["dem"]["1.3mm"] = run_dem(dem_variables(FINE_DP, FINE_DT))
+            figures["dem"]["1.3mm"] = run_dem(dem_variables(FINE_DP, FINE_DT, quick=True))
         for size, d in figures["dem"].items():
             print(f"DEM {size} ({d['grains']} grains, dt {d['dt_s']:g} s): rotating "
                   f"{d['rotate_s_per_sim_s']:.1f} s per simulated s, settling {d['settle_s_per_sim_s']:.1f}, "
