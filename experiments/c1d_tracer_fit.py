@@ -38,9 +38,10 @@ noise adds in variance, so the tracers' I is corrected to sqrt(I^2 - (I_r^2 - I_
 64 random placements on the bed, ``random_mixture_index``; the one seeded placement scatters)
 and I_r,DEM the DEM's first value (docs/theory.md section 9).
 
-Measured (full run, 2 cores beside one other job, 11 min; the README's table; the default
-material): floor M = 0.13 / 0.31 / 0.39 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 / 0.64), the flow's
-own stretching of the colours; chi = 0.0222, RMSE 0.024; l_seg = 0.465 mm, RMSE 0.046 (the
+Measured (full run, 2 cores beside one other job, 16 min; the README's table; the default
+material, van Leer fields): floor M = 0.15 / 0.36 / 0.47 at 1 / 2 / 3 rev (DEM 0.24 / 0.51 /
+0.64), the flow's own stretching of the colours; chi = 0.0219, RMSE 0.027; l_seg = 0.457 mm,
+RMSE 0.045 (the
 hard-bin loss scatters by about 10 % between neighbouring iterates: the fit is the lowest of a
 noisy, flat-bottomed loss). The scan brackets the minimum, Adam refines it.
 
@@ -126,9 +127,9 @@ def adam_smoothed(loss, x0: float, steps: int, lr: float, h: float = SLOPE_STEP)
     Why not jax.jvp: for one draw of the noise the loss is rough on small scales (bin
     selections and mirrorings that flip with the parameter, and tangents of single tracers that
     grow over a revolution), so the pathwise slope of 3 revolutions is not the loss's (on
-    drum40's soft-bin loss at the fit: -0.22 against central differences of 8e-5 / -1e-4 with
-    h = 0.1 / 0.03, ``slope_check``); on the scale ``h`` it is smooth. Returns the history and
-    ``x_best``, the iterate of lowest loss (the fit)."""
+    drum40's soft-bin loss at the fit: -5.9e-5 against central differences of 2.0e-3 / 3.0e-3
+    with h = 0.1 / 0.03; seg40's 4.4 against 0.011 / 0.010, ``slope_check``); on the scale
+    ``h`` it is smooth. Returns the history and ``x_best``, the iterate of lowest loss (the fit)."""
     opt = optax.adam(optax.exponential_decay(lr, 8, 0.5))
     x = jnp.asarray(x0, jnp.float64)
     state = opt.init(x)
