@@ -35,7 +35,7 @@ Full mode runs one revolution per case (at the case's own speed), quick mode a t
 ``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
 
 Run:  python experiments/robustness_matrix.py [--quick] [--out DIR]
-          [--case NAME [--case NAME ...] [--field-limiter vanleer]]
+          [--case NAME [--case NAME ...] [--field-limiter superbee]]
 Writes DIR/robustness/result.json (one record per case) and the table: docs/robustness.md in
 full mode, DIR/robustness/robustness.md in quick mode. With --case only the named cases run
 and their rows are printed (docs/robustness.md is left as it is); --field-limiter then swaps
