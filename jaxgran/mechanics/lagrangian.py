@@ -127,11 +127,12 @@ def scatter(per_corner, grid: Grid):
     a scatter XLA runs as its own kernel; the same sums in the same order)."""
     d = grid.dim
     trailing = per_corner.shape[d + 1:]
-    out = None
-    for k, c in enumerate(_corners(d)):
-        widths = [(ci, 1 - ci) for ci in c] + [(0, 0)] * len(trailing)
-        part = jnp.pad(per_corner[(slice(None),) * d + (k,)], widths)
-        out = part if out is None else out + part
+    tail = [(0, 0)] * len(trailing)
+    parts = [jnp.pad(per_corner[(slice(None),) * d + (k,)], [(ci, 1 - ci) for ci in c] + tail)
+             for k, c in enumerate(_corners(d))]
+    out = parts[0]
+    for part in parts[1:]:
+        out = out + part
     for a in range(d):
         if grid.periodic[a]:
             n = grid.shape[a]
