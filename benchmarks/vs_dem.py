@@ -61,7 +61,7 @@ import jaxgran as jg  # noqa: E402
 DEM_DIR = ROOT.parent / "shared" / "dem" / "drum40"
 DEM_SETTLE_S = 0.4  # settling as the reference [s]
 DEM_SPIN_REVS, DEM_MIX_REVS = 0.25, 0.05  # rotating stages of the short DEM run [revolutions]
-DEM_REFERENCE = {"settle_s": 0.45, "rotate_s": 16.05, "wall_s": 568.0}  # the README's run (16.5 s)
+DEM_REFERENCE = {"settle_s": 0.45, "rotate_s": 16.05}  # the reference run's stages (16.5 s)
 FINE_DP, FINE_DT = 1.3e-3, 1e-5  # the literature's grains [m], their step [s]
 REVS = 3  # revolutions of mixing followed (the DEM curve's)
 FINE_T = 0.2  # [s] simulated for the 1.3 mm mesh's flow-step cost
