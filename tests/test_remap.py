@@ -23,6 +23,24 @@ def test_limiters_in_sweby_region(limiter):
     np.testing.assert_allclose(advection.limited_slope(1.0, 1.0, limiter), 1.0)  # phi(1) = 1
 
 
+
+def test_van_leer_derivative_exact_and_finite_at_tiny_differences():
+    """Van Leer's slope 2ab / (a + b): its derivative (2 b^2 / (a + b)^2, 2 a^2 / (a + b)^2)
+    against the closed form in float64, and finite in float32 for differences near 1e-19, where
+    the quotient rule's cotangent times 1 / (a + b)^2 overflows (the float32 shear cell at
+    phi = 89 deg: a NaN gradient)."""
+    a = jnp.asarray([0.3, 2.0, -1.5, 1e-3, 4.0], jnp.float64)
+    b = jnp.asarray([0.7, 0.5, -0.2, 5.0, -1.0], jnp.float64)
+    da, db = jax.vmap(jax.grad(lambda a, b: advection.limited_slope(a, b, "vanleer"), (0, 1)))(a, b)
+    same = a * b > 0
+    np.testing.assert_allclose(da, np.where(same, 2 * b**2 / (a + b) ** 2, 0.0), rtol=1e-14)
+    np.testing.assert_allclose(db, np.where(same, 2 * a**2 / (a + b) ** 2, 0.0), rtol=1e-14)
+    np.testing.assert_allclose(advection.limited_slope(a, b, "vanleer"),
+                               np.where(same, 2 * a * b / (a + b), 0.0), rtol=1e-14)
+    tiny = jnp.asarray([2e-19, 1e-19], jnp.float32)
+    g = jax.grad(lambda x: 1e3 * advection.limited_slope(x[0], x[1], "vanleer"))(tiny)
+    assert bool(jnp.all(jnp.isfinite(g))) and float(g[0]) > 0
+
 def _translate(limiter, n, turns=1.0):
     g = Grid((n,), 1.0 / n, periodic=(True,))
     x = g.axis_coords(0)

@@ -345,9 +345,10 @@ def lagrangian_step(
     force = internal_force(stress + bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity), evf, grid)
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
     force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
-    tiny = jnp.finfo(mass.dtype).tiny
     occupied = mass > 1e-9 * jnp.max(mass)
-    acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, tiny)[..., None], 0.0)
+    # the masked nodes divide by 1, not by the smallest normal: its 1 / mass^2 in the reverse
+    # pass is inf (the where drops it, but it trips jax_debug_infs)
+    acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, 1.0)[..., None], 0.0)
     vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
     eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
     stress = stress.astype(state.stress.dtype)

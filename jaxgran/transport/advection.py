@@ -41,8 +41,7 @@ def limited_slope(d_up, d_down, limiter: str):
     if limiter == "minmod":
         return jnp.where(same, jnp.sign(d_up) * jnp.minimum(jnp.abs(d_up), jnp.abs(d_down)), 0.0)
     if limiter == "vanleer":
-        s = d_up + d_down
-        return jnp.where(same, 2.0 * d_up * d_down / jnp.where(same, s, 1.0), 0.0)
+        return _van_leer(d_up, d_down)
     if limiter == "mc":
         a, b = jnp.abs(d_up), jnp.abs(d_down)
         mag = jnp.minimum(jnp.minimum(2 * a, 2 * b), 0.5 * (a + b))
@@ -52,6 +51,31 @@ def limited_slope(d_up, d_down, limiter: str):
         mag = jnp.maximum(jnp.minimum(2 * a, b), jnp.minimum(a, 2 * b))
         return jnp.where(same, jnp.sign(d_up) * mag, 0.0)
     raise ValueError(f"unknown limiter {limiter!r}")
+
+
+def _van_leer_parts(a, b):
+    """Van Leer's slope ``2 a b / (a + b)`` (0 unless ``a b > 0``) and the shares ``a / (a + b)``,
+    ``b / (a + b)`` in (0, 1) of the same-sign case."""
+    same = a * b > 0
+    s = jnp.where(same, a + b, 1.0)
+    wa, wb = jnp.where(same, a / s, 0.0), jnp.where(same, b / s, 0.0)
+    return 2.0 * a * wb, wa, wb
+
+
+@jax.custom_jvp
+def _van_leer(a, b):
+    """Van Leer's limited slope of the differences ``a``, ``b``; its derivative is written as
+    ``2 (b / (a + b))^2 da + 2 (a / (a + b))^2 db``, each factor in [0, 2], where the quotient
+    rule's ``1 / (a + b)^2`` overflows for differences below ~1e-19 in float32 (and a zero
+    cotangent times it poisons the reverse pass: the float32 shear cell at phi = 89 deg)."""
+    return _van_leer_parts(a, b)[0]
+
+
+@_van_leer.defjvp
+def _van_leer_jvp(primals, tangents):
+    slope, wa, wb = _van_leer_parts(*primals)
+    ta, tb = tangents
+    return slope, 2.0 * (wb * wb * ta + wa * wa * tb)
 
 
 def face_values(q, courant, grid, axis: int, limiter: str):
