@@ -12,8 +12,15 @@ corner; ``--widths 5 5 5e-3`` is the narrower set of docs/theory.md). The full m
 B1's flow probe (15 rpm, 2 revolutions) with each set of widths: what the smoothing changes in
 the angle, the flowing-layer thickness and the top downslope speed.
 
+With ``--step-scan F [F ...]`` it prints, instead, jax.grad against central differences at
+steps ``F x STEP`` for each of ``--names`` (default phi, mu; the smooth form; ``--material
+mu_i`` for the mu(I) drum): where the
+outputs jump by a little near the base point (a switch of the flow crossing), the central
+differences of the larger steps straddle the jump and those of the smaller ones do not.
+
 Run:  python experiments/g1_gradient_check.py [--quick] [--out DIR] [--widths A S L]
           [--forms sharp smooth] [--names phi rpm] [--motion bulk_viscosity=0 hourglass=0]
+          [--step-scan 1e-3 3e-3 1e-2 2e-2 5e-2 0.1 0.3 1 [--material mu_i]]
 (--quick: 400 flow steps, phi and mu only, no flow probe). Writes DIR/g1/result.json; prints
 one table row per (form, material, parameter, output) and, last, one JSON line.
 """
@@ -88,6 +95,27 @@ def check(scene, base, names, steps: int) -> list[dict]:
     return rows
 
 
+def step_scan(scene, base, names, steps: int, factors) -> list[dict]:
+    """jax.grad of both outputs against central differences at steps ``factor x STEP`` for every
+    one of ``names`` and ``factors`` (one compiled call for all points)."""
+    f = outputs(scene, base, names, steps)
+    x0 = jnp.asarray([float(getattr(base, n)) for n in names])
+    grad = jax.jit(jax.jacrev(f))(x0)
+    h = jnp.asarray([[k * STEP[n] for n in names] for k in factors])  # (factor, name)
+    offsets = h[:, :, None] * jnp.eye(len(names))  # (factor, name, name)
+    points = jnp.concatenate([(x0 + offsets).reshape(-1, len(names)), (x0 - offsets).reshape(-1, len(names))])
+    y = jax.jit(jax.vmap(f))(points).reshape(2, len(factors), len(names), 2)
+    fd = (y[0] - y[1]) / (2 * h[:, :, None])
+    rows = []
+    for k in range(len(factors)):
+        for p, name in enumerate(names):
+            for i, out in enumerate(("angle", "M")):
+                g, d = float(grad[i, p]), float(fd[k, p, i])
+                rows.append({"param": name, "output": out, "h": float(h[k, p]), "grad": g, "fd": d,
+                             "rel": abs(g - d) / abs(d)})
+    return rows
+
+
 def main():
     def flags(p):
         p.add_argument("--widths", type=float, nargs=3, default=None, metavar=("A", "S", "L"),
@@ -98,6 +126,10 @@ def main():
                        help="Mohr-Coulomb parameters to check only (e.g. phi rpm; no mu(I) case, no probe)")
         p.add_argument("--motion", nargs="+", default=[], metavar="FIELD=VALUE",
                        help="GranularMechanics fields to change (e.g. bulk_viscosity=0 hourglass=0)")
+        p.add_argument("--step-scan", type=float, nargs="+", default=None, metavar="F",
+                       help="only compare jax.grad with central differences at F x the default step")
+        p.add_argument("--material", default="mohr_coulomb", choices=["mohr_coulomb", "mu_i"],
+                       help="the drum's material in the step scan")
 
     exp = start(__file__, __doc__, flags)
     smooth = SMOOTH if exp.args.widths is None else dict(zip(SMOOTH, exp.args.widths))
@@ -109,6 +141,17 @@ def main():
     elif not exp.quick:
         cases.append(("mu_i", ("mu_s", "mu_2", "I_0", "mu")))
     forms = [(f, SHARP if f == "sharp" else smooth) for f in exp.args.forms]
+    if exp.args.step_scan:
+        names = tuple(exp.args.names or ("phi", "mu"))
+        scene, base = drum(exp.args.material, smooth, motion)
+        rows = step_scan(scene, base, names, steps, exp.args.step_scan)
+        print(f"{'param':>5} {'out':>5} {'h':>8} {'grad':>12} {'fd(h)':>12} {'rel':>8}   (smooth form)")
+        for r in rows:
+            print(f"{r['param']:>5} {r['output']:>5} {r['h']:8.1e} {r['grad']:12.6g} {r['fd']:12.6g} "
+                  f"{r['rel']:8.1e}", flush=True)
+        exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": smooth,
+                    "motion": motion, "material": exp.args.material, "step_scan": rows})
+        return
     print(f"{'form':>6} {'material':>12} {'param':>5} {'out':>5} {'h':>6} {'grad':>12} {'fd(h)':>12} "
           f"{'fd(2h)':>12} {'rel(h)':>8} {'rel(2h)':>8} {'|jvp-grad|':>10}")
     table = []

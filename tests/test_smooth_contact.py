@@ -78,9 +78,10 @@ SMOOTH = {"approach_width": 5.0, "slip_width": 5.0, "loose_width": 5e-3}
 WIDE = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}
 
 
-def _angle(steps, names, widths=SMOOTH):
+def _angle(steps, names, widths=SMOOTH, with_mixing: bool = False):
     """x -> final surface angle [deg] of the 5 mm drum (30 rpm) after ``steps`` flow steps from
-    rest with ``base.names = x``, the contact widths ``widths``; with x0 and the scene."""
+    rest with ``base.names = x``, the contact widths ``widths`` (``with_mixing``: the stack of
+    the angle and the final mixing index [-]); with x0 and the scene."""
     base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
     scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
     scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, **widths))
@@ -89,7 +90,8 @@ def _angle(steps, names, widths=SMOOTH):
 
     def f(x):
         traj = jg.simulate_pure(scene, base.replace(**dict(zip(names, x))), t_end, t_end)
-        return bed.repose_angle(traj.evf[-1], scene.grid, X_RANGE, solid)
+        angle = bed.repose_angle(traj.evf[-1], scene.grid, X_RANGE, solid)
+        return jnp.stack([angle, jg.metrics.mixing_index(traj)[-1]]) if with_mixing else angle
 
     return f, jnp.asarray([float(getattr(base, n)) for n in names]), scene
 
@@ -106,25 +108,21 @@ def test_jvp_equals_grad_through_the_smooth_flow():
 
 
 @pytest.mark.heavy
-def test_grad_of_the_angle_matches_central_differences_through_2000_steps_with_the_smooth_law():
-    """Issue 16's check where the smooth law meets it (docs/theory.md, experiments/g1): the final
-    surface angle of the drum after 2000 flow steps from rest, d/d(phi, mu) by jax.grad within
-    1e-3 of central differences (h = 5e-4 deg, 1e-5: with THINC's jump threshold the steps of
-    session 10, 0.05 deg and 1e-3, read 3.6e-4 and 1.5e-3 from jax.grad, h / 100 2.2e-5 and
-    3.9e-5). Not fill any more: its central differences scatter by 1 % across h = 2.5e-4 /
-    2.5e-5 / 2.5e-6 (-5.239 / -5.292 / -5.214 against jax.grad's -5.229; the fill moves the
-    partly filled cells through the threshold's blend), so only its sign and size are checked;
-    rpm (1.7e-3) and the mixing index are not there yet. With the remapped fields on superbee,
-    where this was met: with the flow scenes' van Leer fields (since 86c204d) d/d(mu) reads 3.2295
-    from jax.grad against 3.1986 (9.7e-3; phi 2e-5 either way), a regression of issue 16 that
-    this test does not hide: it is in the issue's notes and README's G1 paragraph (superbee:
-    2.2e-5 and 3.9e-5, /tmp-only rerun of this test's function on c6a1572)."""
-    f, x0, _ = _angle(2000, ("phi", "mu", "fill"), {**WIDE, "field_limiter": "superbee"})
-    h = jnp.asarray([5e-4, 1e-5, 2.5e-4])
-    grad = np.asarray(jax.jit(jax.grad(f))(x0))
-    steps = jnp.eye(3) * h
-    y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
-    fd = (y[:3] - y[3:]) / (2 * np.asarray(h))
-    np.testing.assert_allclose(grad[:2], fd[:2], rtol=1e-3)
-    np.testing.assert_allclose(grad[2], fd[2], rtol=1e-2)
+def test_grad_of_the_angle_and_mixing_matches_central_differences_through_2000_steps():
+    """Issue 16's check (docs/theory.md, experiments/g1): the final surface angle and mixing
+    index of the drum after 2000 flow steps from rest (smooth law), d/d(phi, mu, rpm, fill) by
+    jax.grad within 1e-3 of central differences at h and 2h, with h small enough not to
+    straddle the small jumps of the outputs near the base point (a switch of the flow
+    crossing: the angle jumps by about -6e-7 deg a few 1e-6 above mu = 0.3, so h = 1e-5 / 2e-5
+    read 3.199 / 3.214 against jax.grad's 3.2295, and 3.2296 at h = 1e-6 / 3e-6; ``python
+    experiments/g1_gradient_check.py --step-scan ...`` prints the whole scan)."""
+    names = ("phi", "mu", "rpm", "fill")
+    f, x0, _ = _angle(2000, names, WIDE, with_mixing=True)
+    grad = np.asarray(jax.jit(jax.jacrev(f))(x0))  # (output, name)
+    for scale in (1.0, 2.0):
+        h = jnp.asarray([1e-4, 1e-6, 1e-4, 5e-7]) * scale
+        steps = jnp.eye(4) * h
+        y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
+        fd = ((y[:4] - y[4:]) / (2 * np.asarray(h))[:, None]).T
+        np.testing.assert_allclose(grad, fd, rtol=1e-3)
 

@@ -59,7 +59,7 @@ def _van_leer_parts(a, b):
     same = a * b > 0
     s = jnp.where(same, a + b, 1.0)
     wa, wb = jnp.where(same, a / s, 0.0), jnp.where(same, b / s, 0.0)
-    return 2.0 * a * wb, wa, wb
+    return jnp.where(same, 2.0 * a * b / s, 0.0), wa, wb
 
 
 @jax.custom_jvp
