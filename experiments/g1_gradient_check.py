@@ -20,7 +20,7 @@ differences of the larger steps straddle the jump and those of the smaller ones 
 
 Run:  python experiments/g1_gradient_check.py [--quick] [--out DIR] [--widths A S L]
           [--forms sharp smooth] [--names phi rpm] [--motion bulk_viscosity=0 hourglass=0]
-          [--step-scan 1e-3 3e-3 1e-2 2e-2 5e-2 0.1 0.3 1 [--material mu_i]]
+          [--step-scan 1 2 10 100 1000 [--material mu_i]]
 (--quick: 400 flow steps, phi and mu only, no flow probe). Writes DIR/g1/result.json; prints
 one table row per (form, material, parameter, output) and, last, one JSON line.
 """
@@ -42,9 +42,10 @@ DX, E, RPM = 5e-3, 1e5, 30.0
 X_RANGE = (-0.02125, 0.02625)  # the DEM's angle-fit range [m]
 SHARP = {"approach_width": 0.0, "slip_width": 0.0, "loose_width": 0.0}
 SMOOTH = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}  # [m/s^2], [m/s^2], [-]
-# fill: the final angle's third derivative in fill is large on the 1e-3 scale (slopes -11 to -17
-# over 4e-3 with SMOOTH), so its central differences need the finer step
-STEP = {"phi": 0.05, "mu": 1e-3, "rpm": 0.05, "fill": 2.5e-4, "mu_s": 1e-3, "mu_2": 1e-3, "I_0": 1e-3}
+# central-difference steps h (2h also used): small enough not to straddle the outputs' small
+# jumps where a switch of the flow crosses near the base point (--step-scan shows them); the
+# float64 round-off of 2000 steps is far below these steps' differences
+STEP = {"phi": 5e-5, "mu": 1e-6, "rpm": 5e-5, "fill": 2.5e-7, "mu_s": 1e-6, "mu_2": 1e-6, "I_0": 1e-6}
 
 
 def drum(material: str, widths: dict, motion: dict | None = None):

@@ -111,16 +111,17 @@ def test_jvp_equals_grad_through_the_smooth_flow():
 def test_grad_of_the_angle_and_mixing_matches_central_differences_through_2000_steps():
     """Issue 16's check (docs/theory.md, experiments/g1): the final surface angle and mixing
     index of the drum after 2000 flow steps from rest (smooth law), d/d(phi, mu, rpm, fill) by
-    jax.grad within 1e-3 of central differences at h and 2h, with h small enough not to
-    straddle the small jumps of the outputs near the base point (a switch of the flow
-    crossing: the angle jumps by about -6e-7 deg a few 1e-6 above mu = 0.3, so h = 1e-5 / 2e-5
-    read 3.199 / 3.214 against jax.grad's 3.2295, and 3.2296 at h = 1e-6 / 3e-6; ``python
-    experiments/g1_gradient_check.py --step-scan ...`` prints the whole scan)."""
+    jax.grad within 1e-3 of central differences at h and 2h, with h (experiment G1's steps)
+    small enough not to straddle the outputs' small jumps where a switch of the flow crosses
+    near the base point (``python experiments/g1_gradient_check.py --step-scan 1 2 10 100
+    1000`` prints the differences over the steps: before the nodes' velocity ramps in, the
+    angle jumped by ~6e-7 deg a few 1e-6 above mu = 0.3, and h = 1e-5 read 3.199 against
+    jax.grad's 3.2295)."""
     names = ("phi", "mu", "rpm", "fill")
     f, x0, _ = _angle(2000, names, WIDE, with_mixing=True)
     grad = np.asarray(jax.jit(jax.jacrev(f))(x0))  # (output, name)
     for scale in (1.0, 2.0):
-        h = jnp.asarray([1e-4, 1e-6, 1e-4, 5e-7]) * scale
+        h = jnp.asarray([5e-5, 1e-6, 5e-5, 2.5e-7]) * scale
         steps = jnp.eye(4) * h
         y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
         fd = ((y[:4] - y[4:]) / (2 * np.asarray(h))[:, None]).T

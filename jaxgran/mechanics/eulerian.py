@@ -93,11 +93,15 @@ def _close(x, grid: Grid):
 
 
 def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
-    """Nodal velocity ``mom / mass``, 0 at nodes with no more than ``tiny`` [kg] of mass; with
-    ``vapour_fill`` > 0 [-] its derivative is scaled by :func:`vapour_weight` of the node's
-    fill (``mass / full_mass``, ``full_mass`` [kg] a full node's), the value unchanged."""
-    live = mass > tiny
-    v = jnp.where(live[..., None], mom / jnp.where(live, mass, 1.0)[..., None], 0.0)
+    """Nodal velocity ``mom / mass`` at nodes holding more than ``2 tiny`` [kg], 0 at nodes
+    holding no more than ``tiny``, and between them ``mom / mass`` times a ramp ``mass / tiny -
+    1``: continuous in the mass, so a node crossing the threshold does not switch its velocity
+    on from 0 (a jump the derivative cannot see, G1); the reverse pass's ``1 / mass^2`` stays
+    below ``1 / tiny^2``. With ``vapour_fill`` > 0 [-] its derivative is scaled by
+    :func:`vapour_weight` of the node's fill (``mass / full_mass``, ``full_mass`` [kg] a full
+    node's), the value unchanged."""
+    share = jnp.clip(mass / tiny - 1.0, 0.0, 1.0)
+    v = (share / jnp.maximum(mass, tiny))[..., None] * mom
     if vapour_fill > 0:
         v = without_vapour_tangent(v, vapour_weight(mass / full_mass, vapour_fill)[..., None])
     return v

@@ -345,11 +345,13 @@ def lagrangian_step(
     force = internal_force(stress + bulk_viscous_stress(L, rho, c, grid.dx, bulk_viscosity), evf, grid)
     force = force + hourglass_force(state.vel, evf, rho, c, grid, hourglass)
     force = force + mass[..., None] * jnp.asarray(gravity, force.dtype)
-    occupied = mass > 1e-9 * jnp.max(mass)
-    # the masked nodes divide by 1, not by the smallest normal: its 1 / mass^2 in the reverse
-    # pass is inf (the where drops it, but it trips jax_debug_infs)
-    acc = jnp.where(occupied[..., None], force / jnp.where(occupied, mass, 1.0)[..., None], 0.0)
-    vel = jnp.where(fixed | ~occupied[..., None], 0.0, (1.0 - damping) * (state.vel + dt * acc))
+    # nodes holding less than 1e-9 of the fullest node's mass are all but empty and stay still;
+    # between 1 and 2 times that their velocity ramps up with the mass, so a node crossing the
+    # threshold does not switch its velocity on from 0 (a jump that derivatives cannot see, G1)
+    floor = 1e-9 * jnp.max(mass)
+    share = jnp.clip(mass / floor - 1.0, 0.0, 1.0)[..., None]
+    acc = force / jnp.maximum(mass, floor)[..., None]
+    vel = jnp.where(fixed, 0.0, share * ((1.0 - damping) * (state.vel + dt * acc)))
     eps_p = state.eps_p + deps_eq.astype(state.eps_p.dtype)
     stress = stress.astype(state.stress.dtype)
     if fluidity is not None:
