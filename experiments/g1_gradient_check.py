@@ -13,7 +13,7 @@ B1's flow probe (15 rpm, 2 revolutions) with each set of widths: what the smooth
 the angle, the flowing-layer thickness and the top downslope speed.
 
 With ``--step-scan F [F ...]`` it prints, instead, jax.grad against central differences at
-steps ``F x STEP`` for each of ``--names`` (default phi, mu; the smooth form; ``--material
+steps ``F x STEP`` for each of ``--names`` (default phi, mu) and ``--forms`` (``--material
 mu_i`` for the mu(I) drum): where the
 outputs jump by a little near the base point (a switch of the flow crossing), the central
 differences of the larger steps straddle the jump and those of the smaller ones do not.
@@ -144,12 +144,15 @@ def main():
     forms = [(f, SHARP if f == "sharp" else smooth) for f in exp.args.forms]
     if exp.args.step_scan:
         names = tuple(exp.args.names or ("phi", "mu"))
-        scene, base = drum(exp.args.material, smooth, motion)
-        rows = step_scan(scene, base, names, steps, exp.args.step_scan)
-        print(f"{'param':>5} {'out':>5} {'h':>8} {'grad':>12} {'fd(h)':>12} {'rel':>8}   (smooth form)")
-        for r in rows:
-            print(f"{r['param']:>5} {r['output']:>5} {r['h']:8.1e} {r['grad']:12.6g} {r['fd']:12.6g} "
-                  f"{r['rel']:8.1e}", flush=True)
+        print(f"{'form':>6} {'param':>5} {'out':>5} {'h':>8} {'grad':>12} {'fd(h)':>12} {'rel':>8}")
+        rows = []
+        for form, widths in forms:
+            scene, base = drum(exp.args.material, widths, motion)
+            for r in step_scan(scene, base, names, steps, exp.args.step_scan):
+                r.update(form=form)
+                rows.append(r)
+                print(f"{form:>6} {r['param']:>5} {r['output']:>5} {r['h']:8.1e} {r['grad']:12.6g} "
+                      f"{r['fd']:12.6g} {r['rel']:8.1e}", flush=True)
         exp.finish({"steps": steps, "dx_m": DX, "E_Pa": E, "rpm": RPM, "smooth_widths": smooth,
                     "motion": motion, "material": exp.args.material, "step_scan": rows})
         return

@@ -147,7 +147,11 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                 # nodes with next to no mass have no velocity to carry (and 1/mass^2 in the
                 # reverse pass would overflow): the same relative threshold as the final velocity
                 v = _velocity(mom_, mass_, tiny, vapour_fill, full_mass)
-                v_face = remap.face_values(jnp.moveaxis(v, -1, 0), dual_cr, ngrid, a, fl)
+                # upwind along the mass flux that carries the momentum, not along the dual
+                # Courant number: the two differ in sign where neighbouring faces' fluxes
+                # disagree, and there the face value, hence the momentum flux, jumped
+                upwind_cr = jnp.where(mass_flux >= 0, 1.0, -1.0) * jnp.abs(dual_cr)
+                v_face = remap.face_values(jnp.moveaxis(v, -1, 0), upwind_cr, ngrid, a, fl)
                 mom_ = mom_ - jnp.moveaxis(stencils.divergence(mass_flux * v_face, ngrid, a), 0, -1)
                 mass_ = mass_ - stencils.divergence(mass_flux, ngrid, a)
             return evf_, fields_, mass_, mom_, tuple(fluxes)
