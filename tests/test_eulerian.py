@@ -113,3 +113,34 @@ def test_vapour_fill_keeps_the_velocity_and_scales_its_derivative():
     b = remap_step(vel, evf, fields, grid, 0.005, RHO, 0, vapour_fill=1e-3)
     for x, y in zip(a[:3], b[:3]):
         assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_momentum_remap_is_continuous_where_the_dual_courant_number_changes_sign():
+    """A node pair converging on a cell that holds 0.1 of material beside a full one: the dual
+    Courant number at that cell's centre is (u4 + u5) / 2, ~0 and changing sign with eps, while
+    the mass flux there stays positive (the full side pushes more material). The momentum is
+    upwinded along the mass flux, so the new velocities move by O(eps), not by a jump of the
+    face value from one node's velocity to the other's as eps crosses 0."""
+    grid = Grid((8,), 0.01)
+    evf = jnp.asarray([1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1, 0.1])
+    fields = jnp.zeros((1,) + grid.shape)
+
+    def new_vel(eps):
+        vel = jnp.zeros(grid.node_shape + (1,)).at[4, 0].set(0.2).at[5, 0].set(-0.2 * (1.0 + eps))
+        return remap_step(vel, evf, fields, grid, 0.005, RHO, 0)[0][..., 0]
+
+    lo, hi = (np.asarray(new_vel(e)) for e in (-1e-9, 1e-9))
+    assert np.max(np.abs(hi - lo)) < 1e-8
+
+
+def test_nodal_velocity_ramps_in_continuously_above_the_empty_node_threshold():
+    """``mom / mass`` above 2 tiny, 0 at or below tiny, a linear ramp between: no jump where a
+    node's mass crosses the threshold (the cut to 0 it replaced jumped by the whole velocity)."""
+    from jaxgran.mechanics.eulerian import _velocity
+
+    tiny, v = 1e-12, 0.3
+    mass = jnp.asarray([0.0, 0.5, 1.0, 1.0 + 1e-9, 1.5, 2.0 - 1e-9, 2.0, 3.0]) * tiny
+    out = np.asarray(_velocity((mass * v)[:, None], mass, tiny, 0.0, 1.0)[:, 0])
+    share = np.clip(np.asarray(mass) / tiny - 1.0, 0.0, 1.0)
+    np.testing.assert_allclose(out, share * v, rtol=1e-12, atol=1e-15)
+    assert abs(out[3] - out[2]) < 1e-8 and abs(out[6] - out[5]) < 1e-8

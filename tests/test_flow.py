@@ -236,3 +236,23 @@ def test_grad_wrt_phi_finite_with_default_cutoff():
 
         jac = jax.jacrev(total)(30.0)
         assert bool(jnp.all(jnp.isfinite(jac))) and float(jnp.abs(jac[0]).max()) > 0
+
+
+def test_an_all_but_empty_node_ramps_its_velocity_in_with_its_mass():
+    """Two cells side by side, one full and one holding x of material, under gravity from rest:
+    the outer nodes of the thin cell hold x / (1 + x) of the fullest node's mass. Below 1e-9 of
+    it they stay still, above 2e-9 they fall freely (dt g after one step), and in between their
+    velocity ramps up with the mass: no jump as the mass crosses the threshold."""
+    grid = Grid((2, 1), 0.01)
+    fixed = jnp.zeros(grid.node_shape + (2,), bool)
+    dt = 1e-4
+
+    def fall(x):
+        evf = jnp.asarray([[1.0], [x]])
+        s, _ = lagrangian.lagrangian_step(lagrangian.MechanicsState.at_rest(grid, jnp.float64), evf, grid, dt,
+                                          PARAMS, (0.0, -G), fixed)
+        return float(-s.vel[2, 0, 1]) / (G * dt)
+
+    ratio = np.array([0.5, 1.0 - 1e-7, 1.0 + 1e-7, 1.5, 2.0 - 1e-7, 2.0 + 1e-7, 3.0]) * 1e-9
+    speeds = np.array([fall(r / (1.0 - r)) for r in ratio])
+    np.testing.assert_allclose(speeds, np.clip(ratio / 1e-9 - 1.0, 0.0, 1.0), atol=1e-6)
