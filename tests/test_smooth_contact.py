@@ -78,12 +78,13 @@ SMOOTH = {"approach_width": 5.0, "slip_width": 5.0, "loose_width": 5e-3}
 WIDE = {"approach_width": 20.0, "slip_width": 20.0, "loose_width": 0.02}
 
 
-def _angle(steps, names, widths=SMOOTH, with_mixing: bool = False):
+def _angle(steps, names, widths=SMOOTH, with_mixing: bool = False, material: str = "mohr_coulomb"):
     """x -> final surface angle [deg] of the 5 mm drum (30 rpm) after ``steps`` flow steps from
     rest with ``base.names = x``, the contact widths ``widths`` (``with_mixing``: the stack of
     the angle and the final mixing index [-]); with x0 and the scene."""
     base = jg.Params(phi=25.0, rpm=30.0, E=1e5, mu=0.3, rho=930.0, fill=0.4)
-    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), precision="float64", params=base,
+                           material=material)
     scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, **widths))
     solid = scene.motion.solid(scene.grid)
     t_end = steps * scene.dt
@@ -107,23 +108,32 @@ def test_jvp_equals_grad_through_the_smooth_flow():
     assert g != 0.0 and abs(float(t) - g) <= 1e-10 * abs(g)
 
 
+SHARP = {"approach_width": 0.0, "slip_width": 0.0, "loose_width": 0.0}
+STEPS = {"phi": 5e-5, "mu": 1e-6, "rpm": 5e-5, "fill": 2.5e-7, "mu_s": 1e-6, "mu_2": 1e-6, "I_0": 1e-6}
+
+
 @pytest.mark.heavy
-def test_grad_of_the_angle_and_mixing_matches_central_differences_through_2000_steps():
-    """Issue 16's check (docs/theory.md, experiments/g1): the final surface angle and mixing
-    index of the drum after 2000 flow steps from rest (smooth law), d/d(phi, mu, rpm, fill) by
-    jax.grad within 1e-3 of central differences at h and 2h, with h (experiment G1's steps)
-    small enough not to straddle the outputs' small jumps where a switch of the flow crosses
-    near the base point (``python experiments/g1_gradient_check.py --step-scan 1 2 10 100
-    1000`` prints the differences over the steps: before the nodes' velocity ramps in, the
-    angle jumped by ~6e-7 deg a few 1e-6 above mu = 0.3, and h = 1e-5 read 3.199 against
-    jax.grad's 3.2295)."""
-    names = ("phi", "mu", "rpm", "fill")
-    f, x0, _ = _angle(2000, names, WIDE, with_mixing=True)
+@pytest.mark.parametrize("law,material,names", [
+    ("sharp", "mohr_coulomb", ("phi", "mu", "rpm", "fill")),
+    ("smooth", "mohr_coulomb", ("phi", "mu", "rpm", "fill")),
+    ("sharp", "mu_i", ("mu_s", "mu_2", "I_0", "mu")),
+])
+def test_grad_of_the_angle_and_mixing_matches_central_differences_through_2000_steps(law, material, names):
+    """Issue 16's check (docs/theory.md section 10.1, experiments/g1): the final surface angle
+    and mixing index of the drum after 2000 flow steps from rest, their derivatives in every
+    parameter by jax.grad within 1e-3 of central differences at h and 2h (G1's steps), with the
+    default (sharp) contact law and the smooth one, Mohr-Coulomb and mu(I). Before the nodes'
+    velocity ramps and the momentum remap's upwinding by the mass flux the outputs jumped
+    where a node crossed a threshold (the Mohr-Coulomb angle by ~6e-7 deg a few 1e-6 above
+    mu = 0.3, so that h = 1e-5 read 3.199 against jax.grad's 3.2295); ``python
+    experiments/g1_gradient_check.py --step-scan 1 2 10 100 1000`` prints the differences
+    over the steps."""
+    f, x0, _ = _angle(2000, names, SHARP if law == "sharp" else WIDE, with_mixing=True, material=material)
     grad = np.asarray(jax.jit(jax.jacrev(f))(x0))  # (output, name)
     for scale in (1.0, 2.0):
-        h = jnp.asarray([5e-5, 1e-6, 5e-5, 2.5e-7]) * scale
-        steps = jnp.eye(4) * h
+        h = jnp.asarray([STEPS[n] for n in names]) * scale
+        steps = jnp.eye(len(names)) * h
         y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
-        fd = ((y[:4] - y[4:]) / (2 * np.asarray(h))[:, None]).T
+        fd = ((y[:len(names)] - y[len(names):]) / (2 * np.asarray(h))[:, None]).T
         np.testing.assert_allclose(grad, fd, rtol=1e-3)
 
