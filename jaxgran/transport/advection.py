@@ -65,9 +65,9 @@ def _van_leer_parts(a, b):
 @jax.custom_jvp
 def _van_leer(a, b):
     """Van Leer's limited slope of the differences ``a``, ``b``; its derivative is written as
-    ``2 (b / (a + b))^2 da + 2 (a / (a + b))^2 db``, each factor in [0, 2], where the quotient
-    rule's ``1 / (a + b)^2`` overflows for differences below ~1e-19 in float32 (and a zero
-    cotangent times it poisons the reverse pass: the float32 shear cell at phi = 89 deg)."""
+    ``2 (b / (a + b))^2 da + 2 (a / (a + b))^2 db``, each factor in [0, 2]: the quotient rule
+    multiplies a cotangent by ``1 / (a + b)^2``, which overflows for differences near 1e-19 in
+    float32 (the float32 shear cell at phi = 89 deg got a NaN gradient from it)."""
     return _van_leer_parts(a, b)[0]
 
 
