@@ -35,11 +35,12 @@ Full mode runs one revolution per case (at the case's own speed), quick mode a t
 ``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
 
 Run:  python experiments/robustness_matrix.py [--quick] [--out DIR]
-          [--case NAME [--case NAME ...] [--field-limiter superbee]]
+          [--case NAME [--case NAME ...] [--field-limiter superbee] [--precision float64]]
 Writes DIR/robustness/result.json (one record per case) and the table: docs/robustness.md in
 full mode, DIR/robustness/robustness.md in quick mode. With --case only the named cases run
 and their rows are printed (docs/robustness.md is left as it is); --field-limiter then swaps
-the flow cases' remap limiter of stress, velocity and concentrations (a diagnostic).
+the flow cases' remap limiter of stress, velocity and concentrations, --precision the cases'
+precision (diagnostics).
 """
 
 from __future__ import annotations
@@ -640,27 +641,33 @@ def options(parser):
                         help="run only this case (repeatable): prints its row, leaves docs/robustness.md")
     parser.add_argument("--field-limiter", choices=LIMITERS, default=None,
                         help="with --case: the flow cases' remap limiter of stress, velocity and "
-                             "concentrations (default: the scene's, superbee)")
+                             "concentrations (default: the scene's, van Leer)")
+    parser.add_argument("--precision", choices=("float32", "float64"), default=None,
+                        help="with --case: run the cases in this precision instead of their own")
 
 
-def run_only(exp, names, field_limiter):
-    """The rows of the named cases, printed (a diagnostic run)."""
+def run_only(exp, names, field_limiter, precision=None):
+    """The rows of the named cases, printed (a diagnostic run; ``precision`` replaces theirs)."""
     known = {c.name: c for c in CASES}
     unknown = [n for n in names if n not in known]
     if unknown:
         raise SystemExit(f"unknown case(s) {unknown}; the cases are: {sorted(known)}")
-    records = [run_case(known[n], 0.1 if exp.quick else 1.0, field_limiter=field_limiter) for n in names]
+    cases = [known[n] for n in names]
+    if precision is not None:
+        cases = [dataclasses.replace(c, precision=precision) for c in cases]
+    records = [run_case(c, 0.1 if exp.quick else 1.0, field_limiter=field_limiter) for c in cases]
     print(table(records))
     for r in records:
         print(f"{r.name}: {r.outcome}; max c - 1 = {r.c_max - 1 if r.c_max is not None else None}; "
               f"species error {r.species_error:.2g}; {r.message[:300]}")
-    exp.finish({"field_limiter": field_limiter, "records": [plain(vars(r)) for r in records]})
+    exp.finish({"field_limiter": field_limiter, "precision": precision,
+                "records": [plain(vars(r)) for r in records]})
 
 
 def main():
     exp = start(__file__, __doc__, options)
     if exp.args.case:
-        run_only(exp, exp.args.case, exp.args.field_limiter)
+        run_only(exp, exp.args.case, exp.args.field_limiter, exp.args.precision)
         return
     fraction = 0.1 if exp.quick else 1.0
     records = []
