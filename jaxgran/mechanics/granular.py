@@ -123,10 +123,11 @@ class GranularMechanics(Motion):
             dt because the velocities that meet at a switch (the approach and the friction
             budget of one step, ~ g dt) are, so the rounding's share, hence the flow, does not
             change with dt (or E); 5 m/s^2 gives 0.94 mm/s at the 5 mm drum's E = 1e5 step.
-            Default 0 (sharp): the B1 tables were measured with the sharp law. The smooth set
-            for gradient work, 20 m/s^2 with ``loose_width`` 0.02, brings AD within ~5e-4 of
-            central differences for the angle through 2000 steps (phi, mu, fill) and moves the
-            5 mm drum's angle by +0.6 deg (docs/theory.md, experiments/g1_gradient_check.py).
+            Default 0 (sharp): the B1 tables were measured with the sharp law, and since the
+            nodal velocity's jumps were removed its derivatives through 2000 steps follow
+            central differences as closely as the smooth set's (20 m/s^2 with ``loose_width``
+            0.02; both within 1.5e-4, G1), which costs the 5 mm drum wall grip (bed rotation
+            0.98 -> 0.92; docs/theory.md 10.1, experiments/g1_gradient_check.py).
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
