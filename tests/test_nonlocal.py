@@ -143,16 +143,17 @@ def _drum(material, precision="float64"):
 @pytest.mark.parametrize("precision", ["float64", pytest.param("float32", marks=pytest.mark.heavy)])
 def test_flow_drum_zero_amplitude_is_mu_i_and_the_fluidity_spreads(precision):
     """The 5 mm drum over 100 steps at 30 rpm: A_nl = 0 gives the "mu_i" run (float64 1e-8,
-    float32 2e-3 of the largest speed: the two paths differ in round-off, which 100 steps of
+    float32 5e-3 of the largest speed: the two paths differ in round-off, which 100 steps of
     the limited remap amplify; with THINC's jump threshold 3.2e-9 and 1.06e-3 in one node of
-    722), A_nl = 0.48 makes more cells flow."""
+    722, and since the momentum remap's upwinding by the mass flux (9f5ccad) 3.3e-3 in two
+    nodes of 722 in float32), A_nl = 0.48 makes more cells flow."""
     base = jg.Params(E=1e5, rpm=30.0)
     t_end = 100 * _drum("mu_i").dt
     local = jg.simulate_pure(_drum("mu_i", precision), base, t_end, t_end).final.mechanics
     scene = _drum("nonlocal", precision)
     run = jax.jit(lambda p: jg.simulate_pure(scene, p, t_end, t_end).final.mechanics)
     zero = run(base.replace(A_nl=0.0))
-    tol = 1e-8 if precision == "float64" else 2e-3
+    tol = 1e-8 if precision == "float64" else 5e-3
     scale = float(jnp.max(jnp.abs(local.vel)))
     np.testing.assert_allclose(zero.vel, local.vel, rtol=0, atol=tol * scale)
     assert float(jnp.max(zero.fluidity)) > 0.0 and float(jnp.max(local.fluidity)) == 0.0
