@@ -146,7 +146,7 @@ def test_flow_drum_zero_amplitude_is_mu_i_and_the_fluidity_spreads(precision):
     float32 5e-3 of the largest speed: the two paths differ in round-off, which 100 steps of
     the limited remap amplify; with THINC's jump threshold 3.2e-9 and 1.06e-3 in one node of
     722, and since the momentum remap's upwinding by the mass flux (9f5ccad) 3.3e-3 in two
-    nodes of 722 in float32), A_nl = 0.48 makes more cells flow."""
+    nodes of 722 in float32, the failure message of the old tolerance), A_nl = 0.48 makes more cells flow."""
     base = jg.Params(E=1e5, rpm=30.0)
     t_end = 100 * _drum("mu_i").dt
     local = jg.simulate_pure(_drum("mu_i", precision), base, t_end, t_end).final.mechanics

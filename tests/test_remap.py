@@ -23,7 +23,6 @@ def test_limiters_in_sweby_region(limiter):
     np.testing.assert_allclose(advection.limited_slope(1.0, 1.0, limiter), 1.0)  # phi(1) = 1
 
 
-
 def test_van_leer_derivative_exact_and_finite_at_tiny_differences():
     """Van Leer's slope 2ab / (a + b): its derivative (2 b^2 / (a + b)^2, 2 a^2 / (a + b)^2)
     against the closed form in float64, and finite in float32 for differences near 1e-19, where
@@ -40,6 +39,7 @@ def test_van_leer_derivative_exact_and_finite_at_tiny_differences():
     tiny = jnp.asarray([2e-19, 1e-19], jnp.float32)
     g = jax.grad(lambda x: 1e3 * advection.limited_slope(x[0], x[1], "vanleer"))(tiny)
     assert bool(jnp.all(jnp.isfinite(g))) and float(g[0]) > 0
+
 
 def _translate(limiter, n, turns=1.0):
     g = Grid((n,), 1.0 / n, periodic=(True,))

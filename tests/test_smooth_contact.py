@@ -5,6 +5,8 @@ that agree between forward mode, reverse mode and central differences."""
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +19,9 @@ from jaxgran.core.grid import Grid
 from jaxgran.mechanics.contact import apply_contact
 from jaxgran.mechanics.granular import GranularMechanics
 from jaxgran.mechanics.lagrangian import loose_relaxation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import g1_gradient_check as g1  # noqa: E402  (G1's central-difference steps and sharp widths)
 
 X_RANGE = (-0.02125, 0.02625)
 
@@ -108,10 +113,6 @@ def test_jvp_equals_grad_through_the_smooth_flow():
     assert g != 0.0 and abs(float(t) - g) <= 1e-10 * abs(g)
 
 
-SHARP = {"approach_width": 0.0, "slip_width": 0.0, "loose_width": 0.0}
-STEPS = {"phi": 5e-5, "mu": 1e-6, "rpm": 5e-5, "fill": 2.5e-7, "mu_s": 1e-6, "mu_2": 1e-6, "I_0": 1e-6}
-
-
 @pytest.mark.heavy
 @pytest.mark.parametrize("law,material,names", [
     ("sharp", "mohr_coulomb", ("phi", "mu", "rpm", "fill")),
@@ -128,10 +129,10 @@ def test_grad_of_the_angle_and_mixing_matches_central_differences_through_2000_s
     mu = 0.3, so that h = 1e-5 read 3.199 against jax.grad's 3.2295); ``python
     experiments/g1_gradient_check.py --step-scan 1 2 10 100 1000`` prints the differences
     over the steps."""
-    f, x0, _ = _angle(2000, names, SHARP if law == "sharp" else WIDE, with_mixing=True, material=material)
+    f, x0, _ = _angle(2000, names, g1.SHARP if law == "sharp" else WIDE, with_mixing=True, material=material)
     grad = np.asarray(jax.jit(jax.jacrev(f))(x0))  # (output, name)
     for scale in (1.0, 2.0):
-        h = jnp.asarray([STEPS[n] for n in names]) * scale
+        h = jnp.asarray([g1.STEP[n] for n in names]) * scale
         steps = jnp.eye(len(names)) * h
         y = np.asarray(jax.jit(jax.vmap(f))(jnp.concatenate([x0 + steps, x0 - steps])))
         fd = ((y[:len(names)] - y[len(names):]) / (2 * np.asarray(h))[:, None]).T

@@ -86,8 +86,9 @@ class GranularMechanics(Motion):
             which remaps the material fraction (superbee in the flow scenes). The compressive
             limiters (superbee, MC) terrace smooth profiles and, in float32, let a
             concentration climb past 1 in a compressed cell beside a colour front (3.1e-5 in
-            the hard-case matrix's mu(I) 95 % fill case, 0 with van Leer); van Leer has its
-            own float32 case, the shear cell at phi = 89 deg (1.4e-6 above 1, docs/robustness.md).
+            the hard-case matrix's mu(I) 95 % fill case); so does van Leer there since the
+            momentum remap upwinds along the mass flux (3.1e-5; minmod 0, float64 2.2e-15:
+            docs/robustness.md, README).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
             default), which damps the volumetric ringing of the elastic bed.
         loose_fill: critical fill [-]: a cell filled less than this is disconnected and its

@@ -246,7 +246,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     The default remap carries the material fraction with superbee and a THINC surface
     (:func:`_flow_scheme`) and the fields with van Leer (``GranularMechanics.field_limiter``;
     superbee before 2026-12-24; the switch moved the calibrated drum's top speed -9 % before
-    the refit and removed the 95 % fill drum's float32 overshoot).
+    the refit).
     For the material fraction: at the flow step's Courant numbers (~1e-3) a less compressive
     limiter smears the free surface over several cells within a revolution, and the smeared,
     partly filled cells carry stress like a dense bed (a load-bearing halo that lifts the bed
