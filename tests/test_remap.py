@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import jaxgran as jg
+from jaxgran.core import stencils
 from jaxgran.core.grid import Grid
 from jaxgran.core.state import Kinematics
 from jaxgran.transport import advection
@@ -226,3 +227,12 @@ def test_thinc_leaves_small_jumps_to_the_limiter_and_blends_continuously():
         sizes = np.linspace(0.0, 0.15, 301)
         faces = np.array([np.asarray(thinc(s * profile)) / max(s, 1e-300) for s in sizes[1:]])
         assert np.max(np.abs(np.diff(faces, axis=0))) < 0.02, np.max(np.abs(np.diff(faces, axis=0)))
+
+
+def test_unit_interval_clips_values_and_passes_derivatives():
+    """The flow remap's concentrations: round-off past [0, 1] is clipped in value, while the
+    derivative stays the update's (the clip corrects round-off, not the scheme)."""
+    c = jnp.array([-3e-5, 0.0, 0.3, 1.0, 1.0 + 3e-5])
+    np.testing.assert_array_equal(np.asarray(stencils.unit_interval(c)), [0.0, 0.0, 0.3, 1.0, 1.0])
+    g = jax.grad(lambda x: jnp.sum(jnp.arange(1.0, 6.0) * stencils.unit_interval(x)))(c)
+    np.testing.assert_array_equal(np.asarray(g), np.arange(1.0, 6.0))

@@ -39,6 +39,10 @@ class Motion(abc.ABC):
     def check(self, grid: Grid) -> None:  # noqa: B027 (optional hook)
         """Refuse, by field name, a motion that does not fit ``grid`` (default: fits any)."""
 
+    def check_params(self, params) -> None:  # noqa: B027 (optional hook)
+        """Refuse, by field name, concrete params the motion cannot take (default: any that
+        :class:`jaxgran.Params` accepts)."""
+
     def initial(self, params, grid: Grid, state: State) -> State:
         """The initial state with the motion's own fields attached (default: unchanged)."""
         return state

@@ -48,6 +48,11 @@ class Params(eqx.Module):
             (solid fraction times rho_s) that the flow's mass uses. Default 1500 = the DEM
             reference grains (shared/dem/drum40), so rho / rho_s = 0.62 (glass: about 2500).
         d_p (above) is the grain diameter in I too.
+    Bidisperse friction (``GranularMechanics.mixture_friction``, VALIDATION C6): phi, mu_s and
+    mu_2 above are then the small species' (``conc[0]``, the one that percolates), these the
+    large species', and each cell's friction is the mixture's ``c_s x + (1 - c_s) x_l``:
+        phi_l: friction angle of the large species [deg]
+        mu_s_l, mu_2_l: its mu(I) friction coefficients [-] (0 <= mu_s_l <= mu_2_l)
     Nonlocal granular fluidity, material ``"nonlocal"`` (mu(I) above plus; Henann & Kamrin 2013):
         A_nl: nonlocal amplitude A [-] >= 0 of the cooperativity length xi = A d_p /
             sqrt(|mu - mu_s|); 0 gives the local mu(I). Default 0.48: Henann & Kamrin's glass
@@ -79,6 +84,9 @@ class Params(eqx.Module):
     I_0: float = 0.279
     rho_s: float = 1500.0
     A_nl: float = 0.48
+    phi_l: float = 20.0
+    mu_s_l: float = 0.382
+    mu_2_l: float = 0.643
 
     def __check_init__(self):
         checks = {
@@ -106,6 +114,9 @@ class Params(eqx.Module):
             "I_0": (lambda v: v > 0, "I_0 > 0 [-]"),
             "rho_s": (lambda v: v > 0, "rho_s > 0 [kg/m^3]"),
             "A_nl": (lambda v: v >= 0, "A_nl >= 0 [-]"),
+            "phi_l": (lambda v: (v >= 0) & (v < 90), "0 <= phi_l < 90 [deg]"),
+            "mu_s_l": (lambda v: v >= 0, "0 <= mu_s_l <= mu_2_l [-]"),
+            "mu_2_l": (lambda v: v >= 0, "0 <= mu_s_l <= mu_2_l [-]"),
         }
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)
@@ -120,19 +131,21 @@ class Params(eqx.Module):
             except ValueError:  # shapes that do not broadcast
                 below = False
             require(below, "psi", self.psi, f"psi <= phi = {self.phi} [deg], of shapes that broadcast")
-        if _is_concrete(self.mu_s) and _is_concrete(self.mu_2):
+        for lo, hi in (("mu_s", "mu_2"), ("mu_s_l", "mu_2_l")):
+            if not (_is_concrete(getattr(self, lo)) and _is_concrete(getattr(self, hi))):
+                continue
             try:
-                ordered = bool(np.all(np.asarray(self.mu_s) <= np.asarray(self.mu_2)))
+                ordered = bool(np.all(np.asarray(getattr(self, lo)) <= np.asarray(getattr(self, hi))))
             except ValueError:  # shapes that do not broadcast
                 ordered = False
-            # blame the one moved from its default (the field the user set); mu_2 if both moved
-            name = "mu_s" if _is_default(self.mu_2, "mu_2") else "mu_2"
-            other = "mu_2" if name == "mu_s" else "mu_s"
+            # blame the one moved from its default (the field the user set); the upper if both moved
+            name = lo if _is_default(getattr(self, hi), hi) else hi
+            other = hi if name == lo else lo
             require(
                 ordered,
                 name,
                 getattr(self, name),
-                f"mu_s <= mu_2 (here {other} = {getattr(self, other)}) [-], of shapes that broadcast",
+                f"{lo} <= {hi} (here {other} = {getattr(self, other)}) [-], of shapes that broadcast",
             )
 
     def replace(self, **changes) -> Params:

@@ -6,6 +6,7 @@ of the grid, from the left, and is mapped onto the trailing axes of the array.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -73,6 +74,17 @@ def concentration(species, material, old):
     info = jnp.finfo(material.dtype)
     c = ratio_or_keep(species, material, old, 1e3 * jnp.sqrt(info.tiny))
     return jnp.where(material > 1e3 * info.eps, c, jnp.clip(c, 0.0, 1.0))
+
+
+def unit_interval(c):
+    """``c`` [-] clipped to [0, 1] in value, its derivative passed through unchanged: for
+    concentrations whose update is a convex combination in exact arithmetic, so the clip only
+    removes round-off. Over tens of thousands of remap steps the ratio ``species / material``,
+    an ulp per step, random-walks a concentration near 1 past 1 until the scheme's own smoothing
+    balances it (1 + 3e-5 in float32 at 95 % fill, 2e-15 in float64); only the global bounds
+    are clipped, not each cell's local ones, because a local clip acts at every extremum and
+    drifts the species amount one way (1.4e-5 of it in that run)."""
+    return c + jax.lax.stop_gradient(jnp.clip(c, 0.0, 1.0) - c)
 
 
 def ratio_or_keep(num, den, keep, tiny):

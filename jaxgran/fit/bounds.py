@@ -21,8 +21,7 @@ import jax.numpy as jnp
 
 from ..core.errors import require
 
-# Default range per Params field; a field not listed has no bounds. Names that Params does not
-# have yet (phi, mu: the flow solver's) are listed so that they are bounded when they arrive.
+# Default range per Params field; a field not listed has no bounds.
 DEFAULT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "chi": (0.0, None),  # [-], log
     "d_p": (0.0, None),  # [m], log
@@ -41,6 +40,9 @@ DEFAULT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "mu_2": (0.0, None),  # mu(I) limiting friction [-], log
     "I_0": (0.0, None),  # mu(I) inertial-number scale [-], log
     "A_nl": (0.0, None),  # nonlocal amplitude [-], log
+    "phi_l": (0.0, 90.0),  # the large species' friction angle [deg], sigmoid
+    "mu_s_l": (0.0, None),  # the large species' mu(I) static friction [-], log
+    "mu_2_l": (0.0, None),  # the large species' mu(I) limiting friction [-], log
 }
 
 

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core import stencils
 from ..core.errors import is_number, require
 from ..core.grid import Grid, nodes_touching, solid_cells
 from ..core.motion import Motion
@@ -84,11 +85,11 @@ class GranularMechanics(Motion):
         field_limiter: remap limiter of the stress, plastic strain, concentrations and nodal
             velocity: ``"vanleer"`` (the default), a smooth-field limiter; None: the scheme's,
             which remaps the material fraction (superbee in the flow scenes). The compressive
-            limiters (superbee, MC) terrace smooth profiles and, in float32, let a
-            concentration climb past 1 in a compressed cell beside a colour front (3.1e-5 in
-            the hard-case matrix's mu(I) 95 % fill case); so does van Leer there since the
-            momentum remap upwinds along the mass flux (3.1e-5; minmod 0, float64 2.2e-15:
-            docs/robustness.md, README).
+            limiters (superbee, MC) terrace smooth profiles. Whatever the limiter, the
+            remapped concentrations are clipped to [0, 1] in value
+            (:func:`jaxgran.core.stencils.unit_interval`): in float32 their round-off
+            random-walked past 1 (3.1e-5 after 0.8 s in the hard-case matrix's mu(I) 95 % fill
+            drum, float64 2.2e-15).
         bulk_viscosity: linear bulk-viscosity coefficient b1 [-] (0.06, the common explicit-FE
             default), which damps the volumetric ringing of the elastic bed.
         loose_fill: critical fill [-]: a cell filled less than this is disconnected and its
@@ -132,6 +133,11 @@ class GranularMechanics(Motion):
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
+        mixture_friction: a bidisperse bed whose friction follows its composition (VALIDATION
+            C6): each cell's phi, mu_s and mu_2 are ``c_s x + (1 - c_s) x_l`` of the small
+            species' values (``Params.phi, mu_s, mu_2``) and the large species'
+            (``Params.phi_l, mu_s_l, mu_2_l``), ``c_s = conc[0]`` the small species' share, so
+            segregation feeds back on the flow. Off: one material, ``conc`` a passive colour.
         vapour_fill: fill [-] below which the remap's "vapour" (the trace of material a TVD
             remap leaves above the free surface, fills 1e-9 to 1e-3 of a cell) carries no
             derivative: a cell's fill and stress and a node's velocity keep their values, and
@@ -174,6 +180,7 @@ class GranularMechanics(Motion):
     slip_width: float = 0.0
     loose_width: float = 0.0
     vapour_fill: float = 0.0
+    mixture_friction: bool = False
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -259,10 +266,35 @@ class GranularMechanics(Motion):
         flow = state.mechanics
         return _pending_source(flow) if self.subcycled else flow.m
 
+    def check_params(self, params) -> None:
+        """Refuse, by field name, params this motion cannot take: with ``mixture_friction``, a
+        dilation angle above the large species' friction angle."""
+        if self.mixture_friction and self.material != "elastic":
+            psi, phi_l = np.asarray(params.psi), np.asarray(params.phi_l)
+            require(bool(np.all(psi <= phi_l)), "psi", params.psi,
+                    f"psi <= phi_l = {params.phi_l} [deg] (mixture_friction: both species dilate at psi)")
+
+    def cell_params(self, params, conc):
+        """``params`` with the friction of each cell's mixture (``mixture_friction``; else
+        unchanged): phi, mu_s, mu_2 become cell fields ``c_s x + (1 - c_s) x_l``, ``c_s =
+        conc[0]`` [-]."""
+        if not self.mixture_friction:
+            return params
+        if not any(isinstance(v, jax.core.Tracer) for v in (params.psi, params.phi_l)):
+            self.check_params(params)  # before the mixture's per-cell phi meets Params' own check
+        c_s = jnp.clip(conc[0], 0.0, 1.0)
+
+        def mix(small, large):
+            return large + c_s * (small - large)
+
+        return params.replace(phi=mix(params.phi, params.phi_l), mu_s=mix(params.mu_s, params.mu_s_l),
+                              mu_2=mix(params.mu_2, params.mu_2_l))
+
     def initial(self, params, grid: Grid, state: State) -> State:
         """``state`` with its mechanics at rest, mass fraction ``m = evf``, and the geostatic
         stress if asked for."""
-        return dataclasses.replace(state, mechanics=self._at_rest(params, grid, state.evf))
+        return dataclasses.replace(state, mechanics=self._at_rest(self.cell_params(params, state.conc),
+                                                                  grid, state.evf))
 
     def _at_rest(self, params, grid: Grid, evf) -> MechanicsState:
         flow = MechanicsState.at_rest(grid, evf.dtype)
@@ -311,7 +343,8 @@ class GranularMechanics(Motion):
         flow, evf, t = state.mechanics, state.evf, state.t
         fixed = jnp.asarray(self.fixed(grid))
         new, gamma_dot = lagrangian_step(
-            flow, evf, grid, dt, params, self.gravity, fixed, material=self.material,
+            flow, evf, grid, dt, self.cell_params(params, state.conc), self.gravity, fixed,
+            material=self.material,
             hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
             bulk_viscosity=self.bulk_viscosity,
         )
@@ -362,7 +395,7 @@ class GranularMechanics(Motion):
             m = without_vapour_tangent(m, w)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
         ratio = dt / convection_dt(kin, grid, cfl)
-        conc = state.conc if self.subcycled else fields[:ns]
+        conc = state.conc if self.subcycled else stencils.unit_interval(fields[:ns])
         state = dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=conc, mechanics=flow)
         if self.subcycled:
             state = self._subcycle(state, fluxes, grid, state.step)

@@ -106,6 +106,7 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
     for name, value in (("evf", state.evf), ("conc", state.conc)):
         if not bool(np.isfinite(np.asarray(value)).all()):
             raise InstabilityError(0, float(state.t), name, "non-finite in the initial state")
+    scene.motion.check_params(params)
     _check_body_speed(scene, state, params)
     cap = scene.scheme.max_substeps
     step = ("" if math.isclose(dt, scene.dt, rel_tol=1e-9)

@@ -112,6 +112,8 @@ FACTORY_KEYS = {
         "shape": Key("str", "-", 'cross-section: "circle", "ellipse" or "square"'),
         "aspect": Key("float", "-", "ellipse minor / major axis, or rectangle height / width, (0, 1]"),
         "seed": Key("int", "-", 'seed of the "random" colouring'),
+        "mixture_friction": Key("bool", "-", "friction of each cell's bidisperse mixture, phi = c_s phi + "
+                                "(1 - c_s) phi_l (and mu_s, mu_2)"),
     },
     "column_collapse": {
         "width": Key("float", "m", "column width"),
@@ -177,6 +179,9 @@ PARAM_KEYS = {
     "I_0": Key("float", "-", "mu(I) inertial-number scale, > 0 (material mu_i)"),
     "rho_s": Key("float", "kg/m^3", "grain density in I = gamma_dot d_p / sqrt(p / rho_s) (material mu_i)"),
     "A_nl": Key("float", "-", "nonlocal amplitude, xi = A_nl d_p / sqrt(|mu - mu_s|) (material nonlocal)"),
+    "phi_l": Key("float", "deg", "large species' friction angle (mixture_friction)"),
+    "mu_s_l": Key("float", "-", "large species' mu(I) static friction, <= mu_2_l (mixture_friction)"),
+    "mu_2_l": Key("float", "-", "large species' mu(I) limiting friction (mixture_friction)"),
     "rpm": Key("float", "rev/min", "drum or rotation speed"),
     "fill": Key("float", "-", "filled fraction of the drum cross-section"),
     "repose": Key("float", "deg", "dynamic angle of repose of the prescribed rolling drum"),

@@ -225,7 +225,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
          precision: str = "float32", params=None, shape: str = "circle", aspect: float = 1.0,
-         seed: int = 0) -> Scene:
+         seed: int = 0, mixture_friction: bool = False) -> Scene:
     """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
     with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
     friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
@@ -241,7 +241,9 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     it). Either way the flow's remap is held by contact only: at dx = 5 mm 5-10 % of the bed
     sits over half a cell inside the wall (``experiments/c2_drum_shapes.py``).
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
-    ``"random"`` one).
+    ``"random"`` one). ``mixture_friction``: the colours are a bidisperse bed's small
+    (``conc[0]``) and large species with their own friction (``GranularMechanics.mixture_friction``,
+    ``Params.phi_l``, ``mu_s_l``, ``mu_2_l``).
 
     The default remap carries the material fraction with superbee and a THINC surface
     (:func:`_flow_scheme`) and the fields with van Leer (``GranularMechanics.field_limiter``;
@@ -264,7 +266,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     circle = shape == "circle"
     wall = MovingBody(Complement(interior), RigidMotion((0.0, 0.0)), moves_shape=not circle)
     flow = GranularMechanics(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
-                        hourglass=hourglass)
+                             hourglass=hourglass, mixture_friction=mixture_friction)
     bed: DrumBed | ShapedBed
     if circle:
         bed = DrumBed(RollingDrum(diameter), split, level=True, seed=seed)
