@@ -102,6 +102,12 @@ NONLOCAL_GRAD_FIELDS = MU_I_GRAD_FIELDS + ("A_nl",)  # and with material "nonloc
 TRANSPORT_GRAD_FIELDS = ("chi", "l_seg", "b_seg", "zeta", "fill", "rpm")
 
 
+MIXTURE = (("phi", 35.0), ("phi_l", 15.0), ("l_seg", 5e-4))  # the mixture_friction cases' Params
+MIXTURE_EFFECTS = FLOW_EFFECTS + ("percolation",)
+MIXTURE_SCENE = (("mixture_friction", True), ("split", "random"))
+DRUM3D = (("length", 0.02),)  # the 3D drum cases: four 5 mm cells between the end walls
+
+
 def froude_rpm(froude: float, radius: float = RADIUS) -> float:
     """Drum speed [rpm] of Froude number omega^2 R / g."""
     return math.sqrt(froude * G / radius) * 60.0 / (2.0 * math.pi)
@@ -115,8 +121,9 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "robustness.md"
 class Case:
     """One hard case: ``kind`` "mechanics", "transport" or "shear" (its base), the Params changes
     from that base, the scene's own arguments ``scene_kw`` (the shear cell's wall_speed and
-    pressure), the mesh, the precision, the effects (None: the base's) and, for the refusal
-    cases, ``expect = "refused"``. ``default`` cases run in the default test suite."""
+    pressure; the drum's mixture_friction, split and length), the mesh, the precision, the
+    effects (None: the base's) and, for the refusal cases, ``expect = "refused"``. ``default``
+    cases run in the default test suite."""
 
     name: str
     kind: str
@@ -148,7 +155,8 @@ class Case:
 
     @property
     def varied(self) -> str:
-        parts = [f"{k} = {v:g}" for k, v in self.changes + self.scene_kw]
+        parts = [f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                 for k, v in self.changes + self.scene_kw]
         if self.dx is not None:
             parts.append(f"dx = {1e3 * self.dx:.3g} mm")
         if self.precision != "float64":
@@ -204,6 +212,14 @@ CASES = (
     _flow("mechanics/mu_i drum40 fit+dx=finest", *DRUM40_FIT.items(), dx=FLOW_FINE, material="mu_i",
           note="the material fitted to drum40 (mu_i_drum40.json)"),
     _flow("mechanics/mu_i drum40 fit+float32+fill=95%", *DRUM40_FIT.items(), ("fill", 0.95), material="mu_i",
+          precision="float32"),
+    _flow("mechanics/mixture phi 35/15", *MIXTURE, effects=MIXTURE_EFFECTS, scene_kw=MIXTURE_SCENE,
+          note="bidisperse friction phi = c_s 35 + (1 - c_s) 15 deg, percolating (VALIDATION C6)"),
+    _flow("mechanics/mixture phi 35/15+float32", *MIXTURE, effects=MIXTURE_EFFECTS, scene_kw=MIXTURE_SCENE,
+          precision="float32"),
+    _flow("mechanics/3D drum mu_end=0.6", ("mu_end", 0.6), scene_kw=DRUM3D,
+          note="3D drum, length 20 mm between end walls of friction mu_end"),
+    _flow("mechanics/3D drum+float32+fill=95%", ("mu_end", 0.6), ("fill", 0.95), scene_kw=DRUM3D,
           precision="float32"),
     _flow("mechanics/nonlocal", material="nonlocal", note="nonlocal fluidity, A = 0.48 (Henann & Kamrin)"),
     _flow("mechanics/nonlocal+float32", material="nonlocal", precision="float32"),
@@ -270,7 +286,7 @@ def scene_of(case: Case, params: jg.Params):
         dx = case.dx or FLOW_DX
         dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
         return jg.scenes.drum(diameter=DIAMETER, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
-                              precision=case.precision, material=case.material)
+                              precision=case.precision, material=case.material, **dict(case.scene_kw))
     effects = case.effects or MIX_EFFECTS
     dt = (CH_DT if "cahn_hilliard" in effects else TRANSPORT_DT) * min(1.0, 15.0 / max(abs(float(params.rpm)),
                                                                                          1e-12))
@@ -312,6 +328,10 @@ def gradient(case: Case, scene, params) -> dict:
     if case.material in ("mu_i", "nonlocal"):
         extra = MU_I_GRAD_FIELDS if case.material == "mu_i" else NONLOCAL_GRAD_FIELDS
         names = tuple(n for n in names if n != "phi") + extra
+    if dict(case.scene_kw).get("mixture_friction"):
+        names = names + ("phi_l",)
+    if scene.grid.dim == 3:  # the surface angle is a 2D observable: the 3D drum's mixing index
+        fn, names = _mixing_gradient, names + ("mu_end",)
     g = fn(scene, params, t_end, t_end / 2, names)
     return {k: float(v) for k, v in g.items()}
 

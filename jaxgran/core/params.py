@@ -31,6 +31,7 @@ class Params(eqx.Module):
         E: Young's modulus [Pa]; nu: Poisson's ratio [-]; rho: bulk density [kg/m^3]
         phi: friction angle [deg]; psi: dilation angle [deg] (psi <= phi)
         cohesion: cohesion [Pa]; mu: Coulomb wall friction coefficient [-]
+        mu_end: Coulomb friction of a 3D drum's end walls [-] (``drum(length=...)``)
         sigma_t: tension cut-off [Pa]; inf = the Mohr-Coulomb apex c cot(phi)
     Operation and prescribed kinematics:
         rpm: drum or rotation speed [rev/min]
@@ -87,6 +88,7 @@ class Params(eqx.Module):
     phi_l: float = 20.0
     mu_s_l: float = 0.382
     mu_2_l: float = 0.643
+    mu_end: float = 0.3
 
     def __check_init__(self):
         checks = {
@@ -117,6 +119,7 @@ class Params(eqx.Module):
             "phi_l": (lambda v: (v >= 0) & (v < 90), "0 <= phi_l < 90 [deg]"),
             "mu_s_l": (lambda v: v >= 0, "0 <= mu_s_l <= mu_2_l [-]"),
             "mu_2_l": (lambda v: v >= 0, "0 <= mu_s_l <= mu_2_l [-]"),
+            "mu_end": (lambda v: v >= 0, "mu_end >= 0 [-]"),
         }
         for name, (ok, allowed) in checks.items():
             value = getattr(self, name)

@@ -36,6 +36,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "shear_rate": (0.0, None),  # [1/s], log
     "phi": (0.0, 90.0),  # friction angle [deg], sigmoid
     "mu": (0.0, None),  # wall friction [-], log
+    "mu_end": (0.0, None),  # a 3D drum's end-wall friction [-], log
     "mu_s": (0.0, None),  # mu(I) static friction [-], log
     "mu_2": (0.0, None),  # mu(I) limiting friction [-], log
     "I_0": (0.0, None),  # mu(I) inertial-number scale [-], log

@@ -7,6 +7,10 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
+from ..core.errors import require
+
+FRICTIONS = ("mu", "mu_end")  # the Params fields a body's Coulomb friction may be
+
 
 @dataclass(frozen=True)
 class RigidMotion:
@@ -57,12 +61,18 @@ class MovingBody:
     """A rigid body: its shape ``sdf`` (an SDF above, in its position at t = 0) carried by
     ``motion`` (:class:`RigidMotion`). ``spin_with_rpm`` makes the angular speed
     ``Params.omega`` (traced) instead of ``motion.omega``; ``moves_shape`` is False for a body
-    whose shape is invariant under its own rotation (a drum wall), which skips the mapping."""
+    whose shape is invariant under its own rotation (a drum wall), which skips the mapping;
+    ``friction`` names the :class:`jaxgran.Params` field of its Coulomb coefficient (``"mu"``;
+    a 3D drum's end walls ``"mu_end"``)."""
 
     sdf: object
     motion: RigidMotion
     spin_with_rpm: bool = True
     moves_shape: bool = True
+    friction: str = "mu"
+
+    def __post_init__(self):
+        require(self.friction in FRICTIONS, "friction", self.friction, f"one of {FRICTIONS} (Params fields)")
 
     def omega(self, params):
         return params.omega if self.spin_with_rpm else self.motion.omega

@@ -133,6 +133,10 @@ class GranularMechanics(Motion):
             See :func:`jaxgran.mechanics.contact.apply_contact` and docs/theory.md.
         loose_width: fill width [-] over which the loose-fill ramp turns on below
             ``loose_fill`` (0: the sharp corner; :func:`jaxgran.mechanics.lagrangian.loose_relaxation`).
+        end_wall_axes: axes whose two grid boundary planes are bodies' surfaces (a 3D drum's
+            end walls): the Lagrangian step leaves their nodes' normal velocity to the bodies'
+            contact, so that its Coulomb friction sees the approach it removes, and it is held
+            at zero after the contact.
         mixture_friction: a bidisperse bed whose friction follows its composition (VALIDATION
             C6): each cell's phi, mu_s and mu_2 are ``c_s x + (1 - c_s) x_l`` of the small
             species' values (``Params.phi, mu_s, mu_2``) and the large species'
@@ -181,10 +185,14 @@ class GranularMechanics(Motion):
     loose_width: float = 0.0
     vapour_fill: float = 0.0
     mixture_friction: bool = False
+    end_wall_axes: tuple = ()
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
         object.__setattr__(self, "bodies", tuple(self.bodies))
+        object.__setattr__(self, "end_wall_axes", tuple(self.end_wall_axes))
+        require(all(a in range(len(self.gravity)) for a in self.end_wall_axes), "end_wall_axes",
+                self.end_wall_axes, f"axes of the grid, 0 .. {len(self.gravity) - 1}")
         require(isinstance(self.gravity, (tuple, list)) and all(is_number(g) for g in self.gravity),
                 "gravity", self.gravity, "finite components [m/s^2]")
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
@@ -237,11 +245,12 @@ class GranularMechanics(Motion):
         zero = tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim))
         return Kinematics(zero, jnp.zeros(grid.shape, dtype), self.solid(grid))
 
-    def fixed(self, grid: Grid) -> np.ndarray:
-        """Velocity components held at zero on the grid boundary, ``(*node_shape, dim)``."""
+    def fixed(self, grid: Grid, before_contact: bool = False) -> np.ndarray:
+        """Velocity components held at zero on the grid boundary, ``(*node_shape, dim)``;
+        ``before_contact``: those of the Lagrangian step, without the ``end_wall_axes``."""
         out = np.zeros(grid.node_shape + (grid.dim,), bool)
         for a in range(grid.dim):
-            if grid.periodic[a]:
+            if grid.periodic[a] or (before_contact and a in self.end_wall_axes):
                 continue
             for end in (0, grid.shape[a]):
                 idx: list[slice | int] = [slice(None)] * grid.dim
@@ -343,7 +352,8 @@ class GranularMechanics(Motion):
         flow, evf, t = state.mechanics, state.evf, state.t
         fixed = jnp.asarray(self.fixed(grid))
         new, gamma_dot = lagrangian_step(
-            flow, evf, grid, dt, self.cell_params(params, state.conc), self.gravity, fixed,
+            flow, evf, grid, dt, self.cell_params(params, state.conc), self.gravity,
+            jnp.asarray(self.fixed(grid, before_contact=True)),
             material=self.material,
             hourglass=self.hourglass, damping=self.damping, mass_fraction=flow.m,
             bulk_viscosity=self.bulk_viscosity,
@@ -355,8 +365,9 @@ class GranularMechanics(Motion):
         for body in self.bodies:
             also = (nodes_touching(solid_cells(grid, body.sdf))
                     if self.staircase_contact and not body.moves_shape else None)
+            mu = getattr(params, body.friction)
             vel, f, _ = contact.apply_contact(vel, mass, grid, lambda y, b=body: b.distance(y, tb, params),
-                                              body.velocity(x, tb, params), params.mu, dt, also=also,
+                                              body.velocity(x, tb, params), mu, dt, also=also,
                                               stick=self.body_contact == "stick",
                                               approach_width=_velocity_width(self.approach_width, dt),
                                               slip_width=_velocity_width(self.slip_width, dt))

@@ -168,11 +168,14 @@ def internal_force(stress, evf, grid: Grid):
 @jax.named_call
 def hourglass_force(vel, evf, rho, wave_speed, grid: Grid, coefficient: float):
     """Viscous hourglass control: nodal forces ``-k Gamma (Gamma . v)`` per mode, with
-    ``k = coefficient rho c evf dx^(dim-1)`` [kg/s per unit depth in 2D]."""
+    ``k = coefficient rho c evf dx^(dim-1) 4 / 2^dim`` [kg/s per unit depth in 2D]. The factor
+    ``4 / 2^dim`` (1 in 2D, 1/2 in 3D) makes a 3D field that does not vary along one axis
+    damped as the 2D one: its mode's unit vector spreads over twice the corners, and each node
+    gathers twice the cells, so the bare coefficient damped it twice as fast."""
     modes = jnp.asarray(hourglass_modes(grid.dim), vel.dtype)
     v = gather(vel, grid)  # (*shape, corners, dim)
     amp = jnp.einsum("mk,...ki->...mi", modes, v)
-    k = coefficient * rho * wave_speed * evf * grid.dx ** (grid.dim - 1)
+    k = coefficient * rho * wave_speed * evf * grid.dx ** (grid.dim - 1) * (4.0 / 2**grid.dim)
     per_corner = -jnp.einsum("mk,...mi->...ki", modes, amp) * k[..., None, None]
     return scatter(per_corner, grid)
 

@@ -114,6 +114,8 @@ FACTORY_KEYS = {
         "seed": Key("int", "-", 'seed of the "random" colouring'),
         "mixture_friction": Key("bool", "-", "friction of each cell's bidisperse mixture, phi = c_s phi + "
                                 "(1 - c_s) phi_l (and mu_s, mu_2)"),
+        "length": Key("float", "m", "a 3D circular drum of this length between end walls of friction "
+                      "mu_end (a whole number of dx); omit for quasi-2D"),
     },
     "column_collapse": {
         "width": Key("float", "m", "column width"),
@@ -182,6 +184,7 @@ PARAM_KEYS = {
     "phi_l": Key("float", "deg", "large species' friction angle (mixture_friction)"),
     "mu_s_l": Key("float", "-", "large species' mu(I) static friction, <= mu_2_l (mixture_friction)"),
     "mu_2_l": Key("float", "-", "large species' mu(I) limiting friction (mixture_friction)"),
+    "mu_end": Key("float", "-", "Coulomb friction of a 3D drum's end walls (drum with length)"),
     "rpm": Key("float", "rev/min", "drum or rotation speed"),
     "fill": Key("float", "-", "filled fraction of the drum cross-section"),
     "repose": Key("float", "deg", "dynamic angle of repose of the prescribed rolling drum"),

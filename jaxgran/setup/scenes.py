@@ -225,7 +225,7 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
          precision: str = "float32", params=None, shape: str = "circle", aspect: float = 1.0,
-         seed: int = 0, mixture_friction: bool = False) -> Scene:
+         seed: int = 0, mixture_friction: bool = False, length: float | None = None) -> Scene:
     """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
     with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
     friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
@@ -240,6 +240,10 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     with the drum and holds the bed by contact alone, as a blade does (:class:`ShapedBed` fills
     it). Either way the flow's remap is held by contact only: at dx = 5 mm 5-10 % of the bed
     sits over half a cell inside the wall (``experiments/c2_drum_shapes.py``).
+    ``length`` [m]: a 3D drum (circular only) of that length along z between two flat end
+    walls, which turn with it and hold the bed with their own Coulomb friction
+    ``params.mu_end`` (the cylinder's stays ``params.mu``; the bodies are the end walls, then
+    the cylinder, also in ``MechanicsState.torque``); None: quasi-2D (no end walls).
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
     ``"random"`` one). ``mixture_friction``: the colours are a bidisperse bed's small
     (``conc[0]``) and large species with their own friction (``GranularMechanics.mixture_friction``,
@@ -260,13 +264,34 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
             "0 < aspect <= 1 [-] (1 for a circle)")
     _sizes(dx, 12, diameter=diameter, minor_axis=aspect * diameter)
+    require(length is None or (shape == "circle" and is_number(length) and length >= 4 * dx), "length",
+            length, f"None (quasi-2D) or a circular drum's length >= 4 dx = {4 * dx:g} m")
     interior, circumradius = drum_interior(shape, diameter, aspect)
     r = circumradius + 2 * dx
-    grid = Grid.box([-r, -r], [r, r], dx)
     circle = shape == "circle"
     wall = MovingBody(Complement(interior), RigidMotion((0.0, 0.0)), moves_shape=not circle)
-    flow = GranularMechanics(bodies=(wall,), gravity=(0.0, -9.81), material=material, safety=safety,
-                             hourglass=hourglass, mixture_friction=mixture_friction)
+    bodies: tuple = (wall,)
+    gravity: tuple = (0.0, -9.81)
+    if length is None:
+        grid = Grid.box([-r, -r], [r, r], dx)
+    else:
+        # the end walls are the grid's planes z = 0 and z = length, so no empty cells lie
+        # beyond them (the remap's free-surface reconstruction would take those for a surface)
+        require(abs(length / dx - round(length / dx)) < 1e-9, "length", length,
+                f"a whole number of cells dx = {dx:g} m (the end walls lie on the grid's planes)")
+        grid = Grid.box([-r, -r, 0.0], [r, r, length], dx)
+        far = 10.0 * r  # the end walls' slab reaches past the grid on every side
+        slab = Box((-far, -far, 0.0), (far, far, float(length)))
+        axis = RigidMotion((0.0, 0.0, 0.0))
+        wall = MovingBody(Complement(interior), axis, moves_shape=False)
+        # the end walls first: a node on an end wall's rim loses its axial approach there, so
+        # the cylinder's friction budget then acts on its cross-section velocity alone, as on
+        # the nodes between the ends (the other order lets frictionless ends change the flow)
+        bodies = (MovingBody(Complement(slab), axis, moves_shape=False, friction="mu_end"), wall)
+        gravity = (0.0, -9.81, 0.0)
+    flow = GranularMechanics(bodies=bodies, gravity=gravity, material=material, safety=safety,
+                             hourglass=hourglass, mixture_friction=mixture_friction,
+                             end_wall_axes=() if length is None else (2,))
     bed: DrumBed | ShapedBed
     if circle:
         bed = DrumBed(RollingDrum(diameter), split, level=True, seed=seed)
