@@ -1,9 +1,10 @@
 """C6, the quasi-2D part: a bidisperse drum bed whose friction follows its composition.
 
 Shows: the flow-solver drum (``jg.scenes.drum``; D = 0.07 m, fill 0.4, 15 rpm, E = 1e5 Pa,
-Mohr-Coulomb, wall friction mu = 0.5, float64, dx = 3.5 mm, five revolutions) filled with a well-mixed bed
-(``split="random"``: c_s = 0.5 plus seeded noise), the small grains (``conc[0]``) percolating
-with l_seg = 0.5 mm and diffusing with chi = 0.02 (d_p = 2 mm). Three runs:
+Mohr-Coulomb, wall friction mu = 0.5, float64, dx = 3.5 mm, five revolutions) filled with a
+well-mixed bed (``split="random"``: c_s = 0.5 plus seeded noise), the small grains
+(``conc[0]``) percolating with l_seg = 0.5 mm and diffusing with chi = 0.02 (d_p = 2 mm).
+Three runs:
 - ``mixture``: ``mixture_friction=True`` with VALIDATION.md C6's friction angles, small phi_s =
   35 deg, large phi_l = 15 deg: each cell's phi = c_s phi_s + (1 - c_s) phi_l;
 - ``mean``: one material at their mean, phi = 25 deg (what a passive colour would see);
@@ -12,9 +13,11 @@ Per save: the segregation index I = sigma / sigma_0 (``jg.metrics.segregation_in
 small grains' share in the bed's core (cells within a quarter radius of the bed's centre of
 mass; the well-mixed bed starts at 0.5), the share in the surface cells (the flowing layer's
 composition) and the surface angle (``jg.bed.repose_angle`` on the chord's middle 60 %). What it
-shows: as the small, frictional grains sink into the core the flowing layer becomes large-rich
-and the angle follows the layer's friction, not the bed's mean; with one material of the mean
-friction, or without segregation, it does not move.
+shows: segregation feeds back on the flow. Without it the mixture flows as the mean material;
+as the small, frictional grains gather in the core (and the surface cells become large-rich)
+the mixture's angle rises above the mean material's, though the layer's own friction falls:
+the frictional core, not the layer's composition alone, sets the angle here. The segregation
+itself hardly changes with the feedback.
 
 Run:  python experiments/c6_mixture_friction.py [--quick] [--out DIR]
 (--quick: dx = 5 mm, one revolution, about a minute; full: dx = 3.5 mm, five revolutions). Writes

@@ -1,5 +1,7 @@
 """A2 and the convection operator against exact answers."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -143,6 +145,37 @@ def test_thinc_slab_mean_against_quadrature(beta):
                 np.testing.assert_allclose(got, _profile_mean(a, beta, nu), rtol=0, atol=2e-9)
             np.testing.assert_allclose(float(advection._tanh_slab_mean(jnp.float64(a), beta, 1.0)), a,
                                        rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_thinc_slab_mean_derivative_at_small_courant_numbers(dtype):
+    """d(slab mean)/d(nu) tends to its limit -beta sech^2(A) / 4 as the slab shrinks, in both
+    precisions, down to nu = 1e-30 (the quotient's derivative was 1.002 instead of -0.374 at
+    nu = 1e-12 and -inf at 1e-22 in float32: cancellation, then overflow); the value is the
+    same either side of the series' threshold eps^(1/3) / beta to round-off, and the
+    derivatives there agree with float64 central differences of the exact formula."""
+    with jax.enable_x64(True):
+        dt, beta, a = jnp.dtype(dtype), 3.5, 0.3
+
+        def mean(n, kind=dt):
+            return advection._tanh_slab_mean(jnp.asarray(a, kind), jnp.asarray(beta, kind), n)
+
+        f, grad = jax.jit(mean), jax.jit(jax.grad(mean))
+        t = math.tanh(beta * (1 - a) + 0.5 * (math.log(math.expm1(2 * beta * a))
+                                              - math.log(math.expm1(2 * beta * (1 - a)))))
+        limit = -beta * (1 - t * t) / 4
+        for nu in (1e-12, 1e-22, 1e-30):
+            np.testing.assert_allclose(float(grad(jnp.asarray(nu, dt))), limit, rtol=1e-5)
+        edge = float(jnp.finfo(dt).eps) ** (1 / 3) / beta
+        below, above = f(jnp.asarray(edge * (1 - 1e-3), dt)), f(jnp.asarray(edge * (1 + 1e-3), dt))
+        slope = float(grad(jnp.asarray(edge, dt)))
+        np.testing.assert_allclose(float(above) - float(below), slope * 2e-3 * edge,
+                                   atol=8 * float(jnp.finfo(dt).eps))
+        for nu in (0.3 * edge, 3 * edge, 0.01, 0.2):
+            h = 1e-4 * nu
+            up, down = (float(mean(jnp.float64(nu + s * h), jnp.float64)) for s in (1, -1))
+            fd = (up - down) / (2 * h)
+            np.testing.assert_allclose(float(grad(jnp.asarray(nu, dt))), fd, rtol=2e-4)
 
 
 def _translate_step(thinc, courant, cells=20.0, n=64):

@@ -264,8 +264,9 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
             "0 < aspect <= 1 [-] (1 for a circle)")
     _sizes(dx, 12, diameter=diameter, minor_axis=aspect * diameter)
-    require(length is None or (shape == "circle" and is_number(length) and length >= 4 * dx), "length",
-            length, f"None (quasi-2D) or a circular drum's length >= 4 dx = {4 * dx:g} m")
+    require(length is None or (shape == "circle" and is_number(length) and 4 * dx <= length
+                               and (diameter / dx + 4) ** 2 * length / dx < 2**31), "length", length,
+            f"None (quasi-2D) or a circular drum's length >= 4 dx = {4 * dx:g} m, and under 2^31 cells")
     interior, circumradius = drum_interior(shape, diameter, aspect)
     r = circumradius + 2 * dx
     circle = shape == "circle"

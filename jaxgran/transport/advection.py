@@ -106,16 +106,24 @@ def _tanh_slab_mean(a, beta, nu):
     as ``log1p(2 sinh^2(d / 2) + tanh(A - d) sinh d)`` for d < 1 (no cancellation as d -> 0,
     where the mean tends to the face value ``(1 + tanh A) / 2``) and as the difference of
     ``log cosh x = |x| + log1p(exp(-2 |x|)) - log 2`` for d >= 1 (where the log1p argument
-    nears -1)."""
+    nears -1). Below ``d = eps^(1/3)`` the series ``(1 + T) / 2 - S d / 4 - S T d^2 / 6``
+    (``T = tanh A``, ``S = 1 - T^2``; its error, O(d^3), is below round-off) replaces it: the
+    quotient's derivative in d is the difference of two terms ~ 1 / d, which cancel to
+    round-off as d shrinks and overflow below d ~ 1e-19 in float32 (a NaN gradient wherever a
+    face's velocity was round-off, e.g. the axial faces of a 3D drum)."""
     log_lo, log_hi = jnp.log(jnp.expm1(2.0 * beta * a)), jnp.log(jnp.expm1(2.0 * beta * (1.0 - a)))
     big = beta * (1.0 - a) + 0.5 * (log_lo - log_hi)
     d = beta * nu
-    pos = d > 0
-    d_ = jnp.where(pos, d, 1.0)
+    tiny = jnp.finfo(jnp.result_type(d)).eps ** (1.0 / 3.0)
+    series = d < tiny
+    d_ = jnp.where(series, tiny, d)  # the quotient never sees the small d (its derivative would)
     small = jnp.log1p(2.0 * jnp.sinh(0.5 * d_) ** 2 + jnp.tanh(big - d_) * jnp.sinh(d_))
     large = _log_cosh(big) - _log_cosh(big - d_)
     log_ratio = jnp.where(d_ < 1.0, small, large)
-    return jnp.where(pos, 0.5 + log_ratio / (2.0 * d_), 0.5 * (1.0 + jnp.tanh(big)))
+    t = jnp.tanh(big)
+    sech2 = 1.0 - t * t
+    near = 0.5 * (1.0 + t) - sech2 * d / 4.0 - sech2 * t * d * d / 6.0
+    return jnp.where(series, near, 0.5 + log_ratio / (2.0 * d_))
 
 
 def _log_cosh(x):
