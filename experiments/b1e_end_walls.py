@@ -12,7 +12,10 @@ fullest node's mass (the end walls' secondary flow). The literature's end-wall e
 Pohlman et al. 2006, J. Fluid Mech. 560): frictional end walls drag the bed higher beside
 them, and drive an axial flow near them.
 
-Run:  python experiments/b1e_end_walls.py [--quick] [--out DIR] [--length L]
+First it prints the plane-strain check of tests/test_drum3d.py (mu_end = 0 against the quasi-2D
+drum node plane by node plane, 300 steps), ``--check-only`` that alone.
+
+Run:  python experiments/b1e_end_walls.py [--quick] [--out DIR] [--length L] [--check-only]
 (--quick: a quarter revolution of a 20 mm drum, mu_end 0 and 0.6, about 2 minutes; full: one
 revolution, three mu_end, about 15 minutes). Writes
 DIR/b1e/mu_end_<value>.h5, end_walls.png (angle against axial position, per mu_end) and
@@ -40,6 +43,32 @@ SAVE = 0.25  # [s]
 def options(parser):
     parser.add_argument("--length", type=float, default=0.035,
                         help="drum length [m] (a whole number of 5 mm)")
+    parser.add_argument("--check-only", action="store_true",
+                        help="only the plane-strain check (tests/test_drum3d.py's set-up)")
+
+
+def plane_strain_check() -> dict:
+    """tests/test_drum3d.py's set-up (20 mm long, 30 rpm, 300 steps, float64): the largest
+    cross-section velocity difference between any node plane of the 3D drum with mu_end = 0 and
+    the quasi-2D drum, and the largest axial speed, both over the top speed, on the nodes
+    holding over 1 % of the fullest node's mass."""
+    kw = dict(diameter=DIAMETER, dx=DX, effects=("mechanics", "convection"), precision=PRECISION,
+              params=jg.Params(E=1e5))
+    flat, drum3d = jg.scenes.drum(**kw), jg.scenes.drum(length=0.02, **kw)
+    p = jg.Params(E=1e5, rpm=30.0, mu_end=0.0)
+    t2, t3 = (jg.simulate_pure(s, p, 300 * s.dt, 300 * s.dt).final for s in (flat, drum3d))
+    v2, v3 = np.asarray(t2.mechanics.vel), np.asarray(t3.mechanics.vel)
+    m2 = np.asarray(nodal_mass(t2.mechanics.m, p.rho, flat.grid))
+    m3 = np.asarray(nodal_mass(t3.mechanics.m, p.rho, drum3d.grid))
+    heavy, heavy3 = m2 > 1e-2 * m2.max(), m3 > 1e-2 * m3.max()
+    top = float(np.abs(v2[heavy]).max())
+    planes = max(float(np.abs(v3[:, :, k, :2][heavy] - v2[heavy]).max()) for k in range(v3.shape[2]))
+    out = {"top_speed": top, "plane_difference_over_top": planes / top,
+           "axial_speed_over_top": float(np.abs(v3[..., 2][heavy3]).max()) / top}
+    print(f"plane strain (mu_end = 0 against the quasi-2D drum, 300 steps): largest plane difference "
+          f"{out['plane_difference_over_top']:.2g}, axial speed {out['axial_speed_over_top']:.2g} of the "
+          f"top speed {top:.3f} m/s", flush=True)
+    return out
 
 
 def plane_angles(traj, flat) -> np.ndarray:
@@ -71,6 +100,10 @@ def figure(path: str, results: dict, length: float) -> None:
 
 def main():
     exp = start(__file__, __doc__, options)
+    check = plane_strain_check()
+    if exp.args.check_only:
+        exp.finish({"plane_strain": check})
+        return
     length = 0.02 if exp.quick else exp.args.length
     revs = 0.25 if exp.quick else 1.0
     t_end = revs * 60.0 / RPM
@@ -102,7 +135,8 @@ def main():
               flush=True)
     figure(exp.path("end_walls.png"), results, length)
     log(f"[b1e] figure {exp.path('end_walls.png')}")
-    exp.finish({"length": length, "dx": DX, "t_end": t_end, "cells": scene.grid.shape, "results": results})
+    exp.finish({"length": length, "dx": DX, "t_end": t_end, "cells": scene.grid.shape, "results": results,
+                "plane_strain": check})
 
 
 if __name__ == "__main__":

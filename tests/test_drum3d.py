@@ -29,9 +29,9 @@ def runs():
 def test_frictionless_end_walls_give_the_quasi_2d_drum(runs):
     """With mu_end = 0 the 3D bed flows as the quasi-2D one in every node plane (the flow is
     plane strain, which the 2D drum assumes): 1e-4 of the top speed after 300 steps on the
-    nodes holding over 1 % of the fullest node's mass (measured 5e-5 at the end planes; the
-    hourglass control's 3D coefficient is what makes this hold), no axial velocity beyond
-    1e-4 of it (measured 1.4e-5)."""
+    nodes holding over 1 % of the fullest node's mass (measured 5.1e-5; the hourglass
+    control's 3D coefficient is what makes this hold), no axial velocity beyond 1e-4 of it
+    (measured 1.4e-5; ``experiments/b1e_end_walls.py --check-only`` prints both)."""
     flat, drum3d, f2, f3, _ = runs
     v2, v3 = np.asarray(f2.mechanics.vel), np.asarray(f3.mechanics.vel)
     m2 = np.asarray(nodal_mass(f2.mechanics.m, 930.0, flat.grid))

@@ -151,7 +151,8 @@ def test_thinc_slab_mean_against_quadrature(beta):
 def test_thinc_slab_mean_derivative_at_small_courant_numbers(dtype):
     """d(slab mean)/d(nu) tends to its limit -beta sech^2(A) / 4 as the slab shrinks, in both
     precisions, down to nu = 1e-30 (the quotient's derivative was 1.002 instead of -0.374 at
-    nu = 1e-12 and -inf at 1e-22 in float32: cancellation, then overflow); the value is the
+    nu = 1e-12 and -inf at 1e-22 in float32, a one-off check of the code before ab205db:
+    cancellation, then overflow); the value is the
     same either side of the series' threshold eps^(1/3) / beta to round-off, and the
     derivatives there agree with float64 central differences of the exact formula."""
     with jax.enable_x64(True):
