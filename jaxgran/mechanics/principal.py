@@ -9,8 +9,9 @@ An isotropic map replaces the principal values ``s1 >= s2 >= s3`` of a tensor by
 its eigenvectors. Its derivative holds ratios ``(f_i - f_j) / (s_i - s_j)``, so a repeated pair
 needs the limit instead (de Souza Neto, Peric & Owen 2008, App. A). ``jnp.linalg.eigh`` gives NaN
 there, so: in plane strain the in-plane 2x2 problem is solved in closed form (double-where sqrt);
-in 3D ``eigh`` runs forward only and a custom JVP builds the derivative from the eigenvectors,
-using the supplied pair limit when two principal values are closer than sqrt(eps) * scale.
+in 3D the eigen-decomposition (:func:`eigh3`, cyclic Jacobi in elementwise arithmetic) runs
+forward only and a custom JVP builds the derivative from the eigenvectors, using the supplied
+pair limit when two principal values are closer than sqrt(eps) * scale.
 """
 
 from __future__ import annotations
@@ -101,15 +102,65 @@ def principal_values(v):
     return _eigvals3(to_tensor(v))[..., ::-1]
 
 
+JACOBI_SWEEPS = 5  # cyclic sweeps of eigh3: 4 reach round-off on 2e5 random and clustered spectra
+
+
+def eigh3(t, sweeps: int = JACOBI_SWEEPS):
+    """Eigenvalues (ascending) and unit eigenvectors (columns) of symmetric (..., 3, 3) tensors,
+    as ``jnp.linalg.eigh`` returns them, by cyclic Jacobi rotations (Golub & Van Loan 2013,
+    section 8.5) on each tensor's six entries.
+
+    Every rotation is elementwise arithmetic on the batch, so XLA fuses the whole solve into a
+    few kernels (LAPACK's batched ``eigh`` is a custom call per batch, several times slower on
+    a 3D grid's cells). Each rotation zeroes the entry (p, q) with the stable tangent
+    t = sign(theta) / (|theta| + sqrt(theta^2 + 1)), theta = (a_qq - a_pp) / (2 a_pq), the
+    smaller of the two angles, so the diagonal moves by t a_pq only; convergence is quadratic,
+    and ``sweeps`` fixes the work (no data-dependent loop, so ``vmap`` and ``jit`` see one
+    program). Not differentiated: its callers carry custom JVPs.
+    """
+    a = {(i, j): t[..., i, j] for i in range(3) for j in range(i, 3)}
+
+    def entry(i, j):
+        return a[min(i, j), max(i, j)]
+
+    one, zero = jnp.ones(t.shape[:-2], t.dtype), jnp.zeros(t.shape[:-2], t.dtype)
+    v = [[one if i == j else zero for j in range(3)] for i in range(3)]  # v[row][column]
+    tiny = jnp.finfo(t.dtype).tiny
+    for _ in range(sweeps):
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            r = 3 - p - q
+            apq, app, aqq, arp, arq = entry(p, q), entry(p, p), entry(q, q), entry(r, p), entry(r, q)
+            rotate = jnp.abs(apq) > tiny
+            theta = (aqq - app) / jnp.where(rotate, 2.0 * apq, 1.0)
+            sign = jnp.where(theta >= 0, 1.0, -1.0)
+            tan = jnp.where(rotate, sign / (jnp.abs(theta) + jnp.sqrt(theta * theta + 1.0)), 0.0)
+            cos = 1.0 / jnp.sqrt(tan * tan + 1.0)
+            sin = tan * cos
+            a[p, p], a[q, q], a[p, q] = app - tan * apq, aqq + tan * apq, zero
+            a[min(r, p), max(r, p)] = cos * arp - sin * arq
+            a[min(r, q), max(r, q)] = sin * arp + cos * arq
+            for row in v:
+                row[p], row[q] = cos * row[p] - sin * row[q], sin * row[p] + cos * row[q]
+    w = [a[0, 0], a[1, 1], a[2, 2]]
+    cols = [[v[k][i] for k in range(3)] for i in range(3)]
+    for i, j in ((0, 1), (1, 2), (0, 1)):  # sort ascending, columns along (a sorting network)
+        swap = w[i] > w[j]
+        w[i], w[j] = jnp.where(swap, w[j], w[i]), jnp.where(swap, w[i], w[j])
+        cols[i], cols[j] = ([jnp.where(swap, y, x) for x, y in zip(cols[i], cols[j])],
+                            [jnp.where(swap, x, y) for x, y in zip(cols[i], cols[j])])
+    vec = jnp.stack([jnp.stack([cols[i][k] for i in range(3)], -1) for k in range(3)], -2)
+    return jnp.stack(w, -1), vec
+
+
 @jax.custom_jvp
 def _eigvals3(t):
-    return jnp.linalg.eigh(t)[0]
+    return eigh3(t)[0]
 
 
 @_eigvals3.defjvp
 def _eigvals3_jvp(primals, tangents):
     (t,), (dt,) = primals, tangents
-    w, vec = jnp.linalg.eigh(t)
+    w, vec = eigh3(t)
     return w, jnp.einsum("...ki,...kl,...li->...i", vec, dt, vec)
 
 
@@ -148,7 +199,7 @@ def _isotropic_plane(v, fn, params):
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _isotropic_3d(fn, t, params):
-    w, vec = jnp.linalg.eigh(t)
+    w, vec = eigh3(t)
     f, aux, _ = fn(w[..., ::-1], params)
     return jnp.einsum("...ik,...k,...jk->...ij", vec[..., ::-1], f, vec[..., ::-1]), aux
 
@@ -157,7 +208,7 @@ def _isotropic_3d(fn, t, params):
 def _isotropic_3d_jvp(fn, primals, tangents):
     t, params = primals
     dt, dparams = tangents
-    w, vec = jnp.linalg.eigh(t)
+    w, vec = eigh3(t)
     s, vec = w[..., ::-1], vec[..., ::-1]
     f, aux, limit = fn(s, params)
     dt_p = jnp.einsum("...ki,...kl,...lj->...ij", vec, dt, vec)  # tangent in the principal frame
