@@ -69,7 +69,8 @@ def test_principal_values_and_isotropic_map_in_3d_use_the_solver_consistently():
         return s_ + 1.0, jnp.zeros(s_.shape[:-1], jnp.int32), jnp.ones_like(s_)
 
     out, _ = isotropic_map(stored, shift, ())
-    np.testing.assert_allclose(np.asarray(to_tensor(out)), t + np.eye(3), rtol=0, atol=1e-13 * np.abs(t).max())
+    atol = 1e-13 * np.abs(t).max()
+    np.testing.assert_allclose(np.asarray(to_tensor(out)), t + np.eye(3), rtol=0, atol=atol)
 
 
 def test_eigh3_compiles_without_custom_calls():
