@@ -27,6 +27,13 @@ time, plus a few combinations:
   {1, 89} deg, float32, a fast plate (5 m/s, 0.42 of the scaled P-wave speed), no confining
   pressure, mu(I) (alone, in float32, with the fast plate). The gradient is d(final mixing
   index)/d(phi, chi) over 300 flow steps (mu(I): chi, mu_s, mu_2, I_0).
+* mixer: the 3D bladed mixer (``jg.scenes.bladed_mixer``, a 100 mm vessel, 16 mm shaft, two
+  blades 20 mm high and 10 mm thick, bed 20 mm, dx = 5 mm, flow + convection + diffusion,
+  E = 1e5 Pa, rho 1500, phi = 15 deg, psi = 0.1 deg, mu = 0.3, 30 rpm, chi = 0.1, colours
+  top / bottom, float64), its revolution one turn of the blades; varied: fast blades (300 rpm,
+  B4's top speed), phi in {1, 89} deg, B4's three raked (45 deg) and bevelled (45 deg) blades,
+  a deep bed (45 mm over 20 mm blades) in float32. The gradient is d(final mixing
+  index)/d(phi, mu, rpm, chi) over 300 flow steps.
 * refusal: inputs just outside the model (phi = 90 deg, fill = 100 %, dx > D / 12, a shear
   cell of fewer than 8 cells across, a plate above half the scaled P-wave speed), which must
   be refused with a ParameterError before anything runs.
@@ -94,6 +101,10 @@ SHEAR_BASE = jg.Params(E=E_SCALED, rho=930.0, phi=25.0, chi=0.1, d_p=2e-3)
 SHEAR_DX, SHEAR_LENGTH, SHEAR_SPEED, SHEAR_FAST = 2e-3, 0.02, 0.66, 5.0  # [m], [m], [m/s], [m/s]
 FLOW_GRAD_FIELDS = ("phi", "mu", "fill", "rpm", "chi")
 SHEAR_GRAD_FIELDS = ("phi", "chi")
+MIXER_BASE = jg.Params(E=E_SCALED, rho=1500.0, phi=15.0, psi=0.1, mu=0.3, rpm=30.0, chi=0.1, d_p=2e-3)
+MIXER_SCENE = {"diameter": 0.1, "shaft": 0.016, "blade_height": 0.02, "blade_thickness": 0.01,
+               "fill_height": 0.02, "dx": 5e-3}
+MIXER_GRAD_FIELDS = ("phi", "mu", "rpm", "chi")
 MU_I_GRAD_FIELDS = ("mu_s", "mu_2", "I_0")  # in place of phi with material "mu_i"
 # the flow material fitted to drum40 by b1c_calibrate_mu_i.py (the calibration pipeline's)
 _FIT_FILE = Path(__file__).resolve().parent / "mu_i_drum40.json"
@@ -139,12 +150,13 @@ class Case:
 
     @property
     def base(self) -> jg.Params:
-        return {"mechanics": FLOW_BASE, "shear": SHEAR_BASE}.get(self.kind, TRANSPORT_BASE)
+        bases = {"mechanics": FLOW_BASE, "shear": SHEAR_BASE, "mixer": MIXER_BASE}
+        return bases.get(self.kind, TRANSPORT_BASE)
 
     @property
     def flow(self) -> bool:
-        """Whether the case runs the flow solver (mechanics and shear cases)."""
-        return self.kind in ("mechanics", "shear")
+        """Whether the case runs the flow solver (mechanics, shear and mixer cases)."""
+        return self.kind in ("mechanics", "shear", "mixer")
 
     def period(self, params: jg.Params) -> float:
         """The case's 'revolution' [s]: one turn of the drum at its own speed; for the shear cell,
@@ -178,6 +190,10 @@ def _transport(name, *changes, **kw):
 
 def _shear(name, *changes, **kw):
     return Case(name, "shear", tuple(changes), **kw)
+
+
+def _mixer(name, *changes, **kw):
+    return Case(name, "mixer", tuple(changes), **kw)
 
 
 CASES = (
@@ -256,6 +272,15 @@ CASES = (
     _shear("shear/mu_i", material="mu_i"),
     _shear("shear/mu_i+float32", material="mu_i", precision="float32"),
     _shear("shear/mu_i+fast plate", material="mu_i", scene_kw=(("wall_speed", SHEAR_FAST),)),
+    _mixer("mixer/base", note="3D vessel, two blades (VALIDATION B3 at a third of its size)"),
+    _mixer("mixer/fast blades", ("rpm", 300.0), note="300 rpm: tip speed 1.4 m/s (B4's top speed)"),
+    _mixer("mixer/phi=1", ("phi", 1.0)),
+    _mixer("mixer/phi=89", ("phi", 89.0)),
+    _mixer("mixer/B4 blades", scene_kw=(("blades", 3), ("rake_deg", 45.0), ("bevel_deg", 45.0)),
+           note="three raked, bevelled blades"),
+    _mixer("mixer/deep bed+float32", scene_kw=(("fill_height", 0.045), ("height", 0.055)),
+           precision="float32",
+           note="the bed 2.25 blade heights deep, 82 % of the grid's height"),
     _flow("refusal/phi=90", ("phi", 90.0), expect="refused", default=True),
     _flow("refusal/fill=100%", ("fill", 1.0), expect="refused", default=True),
     _transport("refusal/dx>D/12", dx=DIAMETER / 11, expect="refused", default=True),
@@ -282,6 +307,11 @@ def scene_of(case: Case, params: jg.Params):
         return jg.scenes.shear_cell(length=SHEAR_LENGTH, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
                                     precision=case.precision, material=case.material,
                                     **{"wall_speed": SHEAR_SPEED, **dict(case.scene_kw)})
+    if case.kind == "mixer":
+        kw = {**MIXER_SCENE, **dict(case.scene_kw)}
+        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, float(params.rho), kw["dx"], 0.5))
+        return jg.scenes.bladed_mixer(effects=case.effects or FLOW_EFFECTS, dt=dt, precision=case.precision,
+                                      material=case.material, **kw)
     if case.kind == "mechanics":
         dx = case.dx or FLOW_DX
         dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
@@ -324,13 +354,14 @@ def gradient(case: Case, scene, params) -> dict:
     t_end = steps * scene.dt
     fn, names = {"mechanics": (_flow_gradient, FLOW_GRAD_FIELDS),
                  "shear": (_mixing_gradient, SHEAR_GRAD_FIELDS),
+                 "mixer": (_mixing_gradient, MIXER_GRAD_FIELDS),
                  "transport": (_mixing_gradient, TRANSPORT_GRAD_FIELDS)}[case.kind]
     if case.material in ("mu_i", "nonlocal"):
         extra = MU_I_GRAD_FIELDS if case.material == "mu_i" else NONLOCAL_GRAD_FIELDS
         names = tuple(n for n in names if n != "phi") + extra
     if dict(case.scene_kw).get("mixture_friction"):
         names = names + ("phi_l",)
-    if scene.grid.dim == 3:  # the surface angle is a 2D observable: the 3D drum's mixing index
+    if scene.grid.dim == 3 and case.kind == "mechanics":  # the surface angle is 2D: the 3D drum's M
         fn, names = _mixing_gradient, names + ("mu_end",)
     g = fn(scene, params, t_end, t_end / 2, names)
     return {k: float(v) for k, v in g.items()}
@@ -575,7 +606,7 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "",
         "## Cases",
         "",
-        "Three bases, one factor varied at a time, plus a few combinations:",
+        "Four bases, one factor varied at a time, plus a few combinations:",
         "",
         f"* **flow**: the flow-solver drum `jg.scenes.drum` (D = 70 mm, dx = {1e3 * FLOW_DX:g} mm, "
         "effects flow + convection + diffusion), stiffness scaling E = 1e5 Pa with dt = 0.9 of its "
@@ -602,6 +633,14 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         "'revolution' is one pass of the plate over the periodic length; the fast plate moves at "
         f"{SHEAR_FAST:g} m/s, 0.42 of the scaled stiffness's P-wave speed (a plate above half of it "
         "is refused).",
+        "* **mixer**: the 3D bladed mixer `jg.scenes.bladed_mixer` (a vessel of "
+        f"{1e3 * MIXER_SCENE['diameter']:g} mm, shaft {1e3 * MIXER_SCENE['shaft']:g} mm, two flat blades "
+        f"{1e3 * MIXER_SCENE['blade_height']:g} mm high and {1e3 * MIXER_SCENE['blade_thickness']:g} mm "
+        f"thick, bed {1e3 * MIXER_SCENE['fill_height']:g} mm, dx = {1e3 * MIXER_SCENE['dx']:g} mm, effects "
+        "flow + convection + diffusion, E = 1e5 Pa with dt = 0.9 of its elastic limit, rho = 1500 "
+        "kg/m^3, phi = 15 deg, psi = 0.1 deg, mu = 0.3, 30 rpm, chi = 0.1, colours top / bottom, "
+        "float64); its revolution is one turn of the blades; B4 blades: three, raked 45 deg, "
+        "bevelled 45 deg.",
         "* **refusal**: inputs just outside what the model takes; they must be refused before "
         "anything runs.",
         "",
@@ -623,7 +662,9 @@ def document(records: list[Record], quick: bool, wall_s: float) -> str:
         f"d(final surface angle)/d({', '.join(FLOW_GRAD_FIELDS)}) over {FLOW_GRAD_STEPS} steps; "
         f"transport, d(final mixing index)/d({', '.join(TRANSPORT_GRAD_FIELDS)}) over "
         f"{TRANSPORT_GRAD_STEPS} steps; shear, d(final mixing index)/d({', '.join(SHEAR_GRAD_FIELDS)}) "
-        f"over {FLOW_GRAD_STEPS} steps (mu(I): chi, mu_s, mu_2, I_0).",
+        f"over {FLOW_GRAD_STEPS} steps (mu(I): chi, mu_s, mu_2, I_0); mixer, d(final mixing "
+        f"index)/d({', '.join(MIXER_GRAD_FIELDS)}) over {FLOW_GRAD_STEPS} steps; the 3D drum, "
+        "d(final mixing index) in the flow fields and mu_end.",
         "",
         "**refused** means a `jg.ParameterError` before the run, whose message names the field and "
         "the allowed range; **failed** means a criterion broken, an instability or any other "

@@ -24,7 +24,7 @@ from jaxgran.run import step
 QUICK = {"pulse": (1.0, 0.5), "zalesak": (0.02, 0.01), "sheared_layer": (5.0, 2.5),
          "cahn_hilliard_box": (1.0, 0.5), "prescribed_drum": (0.04, 0.02), "drum": (0.002, 0.001),
          "column_collapse": (0.002, 0.001), "silo": (0.002, 0.001), "two_blade_mixer": (0.002, 0.001),
-         "shear_cell": (0.002, 0.001), "axial_drum": (1.0, 0.5)}
+         "shear_cell": (0.002, 0.001), "axial_drum": (1.0, 0.5), "bladed_mixer": (0.001, 0.0005)}
 
 
 def _cli(capsys, *argv):

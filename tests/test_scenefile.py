@@ -10,8 +10,8 @@ import jaxgran as jg
 from jaxgran import scenefile as sf
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = ("axial_drum", "cahn_hilliard_box", "column_collapse", "drum", "prescribed_drum", "pulse",
-           "shear_cell", "sheared_layer", "silo", "two_blade_mixer", "zalesak")
+SHIPPED = ("axial_drum", "bladed_mixer", "cahn_hilliard_box", "column_collapse", "drum", "prescribed_drum",
+           "pulse", "shear_cell", "sheared_layer", "silo", "two_blade_mixer", "zalesak")
 
 
 def test_every_builtin_scene_is_shipped_and_parses():

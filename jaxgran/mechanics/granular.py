@@ -190,12 +190,12 @@ class GranularMechanics(Motion):
 
     def __post_init__(self):
         object.__setattr__(self, "bodies", tuple(self.bodies))
-        object.__setattr__(self, "end_wall_axes", tuple(self.end_wall_axes))
-        require(all(a in range(len(self.gravity)) for a in self.end_wall_axes), "end_wall_axes",
-                self.end_wall_axes, f"axes of the grid, 0 .. {len(self.gravity) - 1}")
         require(isinstance(self.gravity, (tuple, list)) and all(is_number(g) for g in self.gravity),
                 "gravity", self.gravity, "finite components [m/s^2]")
         object.__setattr__(self, "gravity", tuple(float(g) for g in self.gravity))
+        object.__setattr__(self, "end_wall_axes", tuple(self.end_wall_axes))
+        require(all(a in range(len(self.gravity)) for a in self.end_wall_axes), "end_wall_axes",
+                self.end_wall_axes, f"axes of the grid, 0 .. {len(self.gravity) - 1}")
         require(self.material in MATERIALS, "material", self.material, f"one of {MATERIALS}")
         require(self.walls in WALLS, "walls", self.walls, f"one of {WALLS}")
         require(self.body_contact in BODY_CONTACTS, "body_contact", self.body_contact,

@@ -159,6 +159,26 @@ FACTORY_KEYS = {
         "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
     },
+    "bladed_mixer": {
+        "diameter": Key("float", "m", "vessel inner diameter"),
+        "shaft": Key("float", "m", "shaft diameter"),
+        "blades": Key("int", "-", "number of blades, evenly spaced, 1 to 8"),
+        "blade_height": Key("float", "m", "blade height"),
+        "blade_thickness": Key("float", "m", "blade thickness"),
+        "rake_deg": Key("float", "deg", "blade tilt about its radial axis, (-90, 90); positive: the bottom "
+                        "edge leads"),
+        "bevel_deg": Key("float", "deg", "angle of the bevel cutting the leading bottom edge (90: square)"),
+        "bottom_gap": Key("float", "m", "height of the blades' lowest point above the floor"),
+        "tip_gap": Key("float", "m", "gap between the blade tips and the vessel wall"),
+        "fill_height": Key("float", "m", "bed height at rest"),
+        "height": Key("float", "m", "grid height above the floor (open top)"),
+        "dx": Key("float", "m", "cell size (2 cells across the thinnest part)"),
+        "effects": Key("strs", "-", "mechanics first, then convection and any of diffusion, percolation"),
+        "split": Key("str", "-", 'initial colouring: "top_bottom" or "left_right"'),
+        "material": Key("str", "-", MATERIAL_CHOICES),
+        "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
+        "hourglass": Key("float", "-", "viscous hourglass coefficient"),
+    },
 }
 
 PARAM_KEYS = {

@@ -6,6 +6,7 @@ Physical numbers a user may fit are not here but in :class:`jaxgran.Params`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import jax
@@ -17,7 +18,7 @@ from ..core.motion import Motion
 from ..core.params import Params
 from ..core.scheme import EFFECTS, Scheme
 from ..geometry.rigid import MovingBody, RigidMotion
-from ..geometry.shapes import Box, Circle, Complement, Ellipse, Intersection, RoundedBox, Union
+from ..geometry.shapes import Blade, Box, Circle, Complement, Ellipse, Intersection, RoundedBox, Union
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
 from .initial import DrumBed, GaussianPulse, Region, ShapedBed, SlottedDisk, Split, Uniform
@@ -226,8 +227,8 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
          precision: str = "float32", params=None, shape: str = "circle", aspect: float = 1.0,
          seed: int = 0, mixture_friction: bool = False, length: float | None = None) -> Scene:
-    """Quasi-2D rotating drum with the flow solver: the bed (``params.fill``) starts at rest
-    with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
+    """Rotating drum with the flow solver, quasi-2D (3D with ``length``): the bed (``params.fill``)
+    starts at rest with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
     friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
     (:class:`jaxgran.Params`, its E, nu and rho; without it the defaults, E = 1 MPa): pass
     the Params the run will use, so that dt follows a scaled stiffness (the scene is static;
@@ -429,3 +430,83 @@ def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness
     return Scene("two_blade_mixer", grid, flow, initial, ("mechanics", "convection"),
                  dt or _flow_dt(dx, safety),
                  _flow_scheme(scheme), up_axis=1, precision=precision)
+
+
+MIXER_SPLITS = ("top_bottom", "left_right")
+
+
+def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2, blade_height: float = 0.04,
+                 blade_thickness: float = 0.01, rake_deg: float = 0.0, bevel_deg: float = 90.0,
+                 bottom_gap: float = 0.0, tip_gap: float = 0.005, fill_height: float = 0.04,
+                 height: float | None = None, dx: float = 5e-3,
+                 effects=("mechanics", "convection"), split: str = "top_bottom", dt: float | None = None,
+                 material: str = "mohr_coulomb", safety: float = 0.5, hourglass: float = 0.05,
+                 scheme: Scheme | None = None, precision: str = "float32", params=None) -> Scene:
+    """B3 / B4: a 3D cylindrical vessel (vertical axis z, gravity along -z) of inner ``diameter``
+    [m] with a flat floor, filled to ``fill_height`` [m] at rest (at-rest stress), stirred by
+    ``blades`` flat blades evenly spaced on a vertical shaft of diameter ``shaft`` [m]
+    turning counter-clockwise about +z at ``params.rpm`` (1 rad/s = 9.549 rpm).
+
+    Each blade (:class:`jaxgran.geometry.shapes.Blade`) is ``blade_height`` high and
+    ``blade_thickness`` thick [m], reaches from the shaft to ``tip_gap`` [m] short of the wall
+    and has its lowest point ``bottom_gap`` [m] above the floor; ``rake_deg`` tilts it about its
+    radial axis (positive: the bottom edge leads and the leading face lifts material),
+    ``bevel_deg`` < 90 cuts its leading bottom edge. The defaults are VALIDATION.md's B3 (249 mm
+    vessel, 32 mm shaft, two blades 40 mm high and 10 mm thick, bed up to the blade top); B4's
+    Mipro-like mixer is, e.g., ``diameter=0.15, blades=3, rake_deg=45, bevel_deg=45,
+    fill_height=0.02`` (its blade height and bevel are not in VALIDATION.md). Floor, vessel
+    wall and rotor hold the bed by contact with Coulomb friction ``params.mu``; the bodies are
+    the floor, the wall and the rotor (shaft and blades), in that order, also in
+    ``MechanicsState.torque`` (the rotor's is the shaft torque about +z). The floor is the
+    grid's plane z = 0 (no empty cells below it: the remap's free-surface reconstruction would
+    take them for a surface); ``height`` [m] (default twice the taller of the bed and the
+    blades, plus 2 dx) is the grid's top, open.
+    Known defect (measured in ``tests/test_bladed_mixer.py``): nodes on a blade's edges take
+    the SDF's bisector normal, keep a velocity component into one face after contact, and the
+    remap's node-averaged face velocities let material into the blade's cells (0.27 % of the
+    bed in 0.07 s in a still 100 mm vessel).
+    ``split``: the colours, ``"top_bottom"`` (c = 1 in the lower half of the bed) or
+    ``"left_right"`` (c = 1 at x < 0)."""
+    _sizes(dx, 2, diameter=diameter, shaft=shaft, blade_height=blade_height,
+           blade_thickness=blade_thickness, fill_height=fill_height)
+    R = 0.5 * diameter
+    require(isinstance(blades, int) and not isinstance(blades, bool) and 1 <= blades <= 8, "blades", blades,
+            "an integer 1 to 8")
+    require(shaft < diameter / 2, "shaft", shaft, f"0 < shaft < diameter / 2 = {R:g} m")
+    require(is_number(tip_gap) and 0 <= tip_gap < R - shaft, "tip_gap", tip_gap,
+            f"0 <= tip_gap < (diameter - 2 shaft) / 2 = {R - shaft:g} m (the blade outside the shaft)")
+    require(is_number(bottom_gap) and bottom_gap >= 0, "bottom_gap", bottom_gap, "bottom_gap >= 0 [m]")
+    require(is_number(rake_deg) and -90 < rake_deg < 90, "rake_deg", rake_deg, "-90 < rake_deg < 90 [deg]")
+    require(split in MIXER_SPLITS, "split", split, f"one of {MIXER_SPLITS}")
+    root = 0.25 * shaft  # the blades start inside the shaft, so rotor is one solid
+    half_length = 0.5 * (R - tip_gap - root)
+    plate = Blade((0.0, 0.0, 0.0), half_length, 0.5 * blade_height, 0.5 * blade_thickness, 0.0,
+                  rake_deg, bevel_deg, root)
+    low = min(z for _, z in plate.section().vertices)
+    top = bottom_gap - low + max(z for _, z in plate.section().vertices)
+    if height is None:
+        height = 2.0 * max(fill_height, top) + 2.0 * dx
+    require(is_number(height) and height >= max(fill_height, top) + 2 * dx, "height", height,
+            f"None or >= the top of the bed and blades + 2 dx = {max(fill_height, top) + 2 * dx:g} m")
+    nz = math.ceil(height / dx - 1e-9)
+    r = R + 2 * dx
+    require((2 * r / dx + 1) ** 2 * nz < 2**31, "dx", dx, "a grid under 2^31 cells")
+    grid = Grid.box([-r, -r, 0.0], [r, r, nz * dx], dx)
+    axis = RigidMotion((0.0, 0.0, 0.0))
+    far = 10.0 * (r + nz * dx)
+    floor = MovingBody(Complement(Box((-far, -far, 0.0), (far, far, far))), axis, spin_with_rpm=False,
+                       moves_shape=False)
+    wall = MovingBody(Complement(Circle((0.0, 0.0), R)), axis, spin_with_rpm=False, moves_shape=False)
+    centre = (0.0, 0.0, bottom_gap - low)
+    arms = tuple(Blade(centre, half_length, 0.5 * blade_height, 0.5 * blade_thickness,
+                       360.0 * k / blades, rake_deg, bevel_deg, root) for k in range(blades))
+    rotor_shape = Union((Circle((0.0, 0.0), 0.5 * shaft),) + arms)
+    rotor = MovingBody(rotor_shape, axis)
+    flow = GranularMechanics(bodies=(floor, wall, rotor), gravity=(0.0, 0.0, -9.81), material=material,
+                             safety=safety, hourglass=hourglass, end_wall_axes=(2,))
+    bed = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape),
+                        Box((-far, -far, -far), (far, far, float(fill_height)))))
+    initial = (Region(bed, split_axis=2, split_at=0.5 * fill_height) if split == "top_bottom"
+               else Region(bed, split_axis=0, split_at=0.0))
+    return Scene("bladed_mixer", grid, flow, initial, tuple(effects), dt or _flow_dt(dx, safety, params),
+                 _flow_scheme(scheme), up_axis=2, precision=precision)
