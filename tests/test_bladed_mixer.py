@@ -70,25 +70,28 @@ def _run(scene, params, steps):
 
 
 def test_a_bed_at_rest_stays_at_rest_and_keeps_its_material():
-    """300 steps (0.07 s) with the rotor still: the bulk (nodes over half full) stays below
-    1 cm/s, the material is conserved to round-off, and what enters the blades' cells stays
-    under 0.5 % of the bed. That last is a known defect, measured here, not a property: nodes
-    on a blade's edges take the SDF's bisector normal, keep a velocity component into one face
-    after contact (~2 cm/s at rest), and the remap's node-averaged face velocities carry
-    material into the blade (0.27 % of the bed in 0.07 s at this size)."""
+    """300 steps (0.07 s) with the rotor still: the bulk (nodes over half full, more than a
+    cell from the rotor) stays below 1 cm/s (4.6 mm/s), the material is conserved to round-off, and none
+    enters the blades' cells. Nodes on a blade's edges take the SDF's bisector normal and keep
+    a velocity into one face after node contact (~2 cm/s here, the nodes next to them ~1 cm/s:
+    a known defect, bounded here); before ``contact.face_contact`` held the remap's face
+    velocities out of the blades, that carried 0.27 % of the bed into them in these steps."""
     params = jg.Params(E=1e5, rho=1500.0, phi=15.0, psi=0.1, rpm=0.0)
     scene = jg.scenes.bladed_mixer(**SMALL, params=params)
     run, mech = _run(scene, params, 300)
     mass = np.asarray(nodal_mass(mech.m, params.rho, scene.grid))
     speed = np.linalg.norm(np.asarray(mech.vel), axis=-1)
-    assert speed[mass > 0.5 * mass.max()].max() < 1e-2  # m/s
+    rotor = scene.motion.bodies[2]
+    near = np.asarray(rotor.distance(scene.grid.nodes(np.float64), 0.0, params)) <= scene.grid.dx
+    bulk = mass > 0.5 * mass.max()
+    assert speed[bulk & ~near].max() < 1e-2 and speed[mass > 0.1 * mass.max()].max() < 3e-2  # m/s
     m0, m1 = float(jnp.sum(run.mechanics.m[0])), float(jnp.sum(mech.m))
     assert abs(m1 - m0) <= 1e-12 * m0
     x, y, z = (np.asarray(a) for a in scene.grid.cell_centers(np.float64))
     r = np.hypot(x, y)
     blade = (np.abs(y) < 0.005) & (r >= 0.008) & (r < 0.045) & (z < 0.02)  # cells inside the still blades
     assert blade.sum() == 2 * 2 * 7 * 4 and float(jnp.sum(run.evf[0][blade])) == 0.0
-    assert float(jnp.sum(run.evf[-1][blade])) < 5e-3 * float(jnp.sum(run.evf[0]))
+    assert float(jnp.sum(run.evf[-1][blade])) == 0.0
 
 
 def test_turning_blades_heap_the_bed_ahead_and_feel_its_resistance():

@@ -82,3 +82,26 @@ def test_stick_takes_the_body_tangential_velocity_even_when_separating():
         np.testing.assert_allclose(np.asarray(new[..., 0])[near], 0.3, atol=1e-12)
         np.testing.assert_allclose(np.asarray(new[..., 1])[near], max(vy, 0.0), atol=1e-12)
         np.testing.assert_allclose(np.asarray(new)[~near], np.asarray(vel)[~near])
+
+
+def test_face_contact_holds_face_velocities_out_of_covered_cells():
+    """On faces between a covered and a free cell the velocity may not enter the body faster
+    than the body's own normal velocity (separation allowed); faces inside the body take the
+    body's velocity; other faces are untouched; a periodic axis wraps."""
+    from jaxgran.mechanics.contact import face_contact
+
+    grid = Grid((4, 1), 1.0, periodic=(False, True))
+    covered = jnp.asarray([[False], [True], [True], [False]])
+    u = [jnp.asarray([[0.5], [0.5], [0.5], [-0.5], [-0.5]]), jnp.zeros((4, 2))]
+    ub = [jnp.full((5, 1), 0.1), jnp.zeros((4, 2))]
+    out = face_contact(u, grid, covered, ub)
+    # faces 0 (wall), 1 (free | covered: min), 2 (inside: body), 3 (covered | free: max), 4 (wall)
+    np.testing.assert_allclose(np.asarray(out[0])[:, 0], [0.5, 0.1, 0.1, 0.1, -0.5])
+    away = [jnp.asarray([[-0.5], [-0.5], [0.5], [0.5], [0.5]]), u[1]]  # leaving the body: kept
+    np.testing.assert_allclose(np.asarray(face_contact(away, grid, covered, ub)[0])[:, 0],
+                               [-0.5, -0.5, 0.1, 0.5, 0.5])
+    # periodic axis: face 0 (= face n) lies between the last cell and the first
+    grid_p = Grid((3,), 1.0, periodic=(True,))
+    out = face_contact([jnp.asarray([0.3, 0.3, 0.3, 0.3])], grid_p, jnp.asarray([True, False, False]),
+                       [jnp.zeros(4)])
+    np.testing.assert_allclose(np.asarray(out[0]), [0.0, 0.3, 0.3, 0.0])  # faces 0 = 3 enter cell 0

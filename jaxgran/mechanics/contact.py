@@ -99,3 +99,47 @@ def torque(force, grid: Grid, center, axis: int = 2):
     x = grid.nodes(force.dtype)
     a, b = [(1, 2), (2, 0), (0, 1)][axis] if grid.dim == 3 else (0, 1)
     return jnp.sum((x[a] - center[a]) * force[..., b] - (x[b] - center[b]) * force[..., a])
+
+
+def _neighbours(cells, grid: Grid, axis: int):
+    """The cells on the low and the high side of every face normal to ``axis`` (face shape):
+    False beyond a wall, wrapped on a periodic axis."""
+    n = grid.shape[axis]
+    if grid.periodic[axis]:
+        padded = jnp.concatenate([jnp.take(cells, jnp.arange(n - 1, n), axis=axis), cells,
+                                  jnp.take(cells, jnp.arange(1), axis=axis)], axis=axis)
+    else:
+        widths = [(0, 0)] * cells.ndim
+        widths[axis] = (1, 1)
+        padded = jnp.pad(cells, widths)
+    low = jnp.take(padded, jnp.arange(n + 1), axis=axis)
+    high = jnp.take(padded, jnp.arange(1, n + 2), axis=axis)
+    return low, high
+
+
+@jax.named_call
+def face_contact(face_u, grid: Grid, covered, body_face_u):
+    """The remap's face velocities held out of a body's cells: no penetration on the faces.
+
+    Node contact (:func:`apply_contact`) projects each node with one normal, so a node on a
+    body's edge or corner (the SDF's bisector normal) keeps a velocity into one of its faces,
+    and the face velocities averaged from the nodes carry material into the body's cells
+    (through a still blade's edges, ``tests/test_bladed_mixer.py``). Here the normal velocity
+    of a face between a cell the body covers and one it does not is kept from entering the
+    body faster than the body's own normal velocity there, separation allowed (the face form of
+    the contact condition u_n >= u_body,n): ``min(u, u_b)`` with the body on the face's high
+    side, ``max(u, u_b)`` on its low side; ``u_b`` on faces between two covered cells.
+
+    Args:
+        face_u: normal velocity [m/s] per face of each axis (as :func:`face_velocities`).
+        covered: boolean ``grid.shape``, the cells whose centre lies inside the body.
+        body_face_u: the body's velocity component [m/s] along each axis at that axis's face
+            centres.
+    """
+    out = []
+    for a, (u, ub) in enumerate(zip(face_u, body_face_u)):
+        low, high = _neighbours(covered, grid, a)
+        u = jnp.where(high & ~low, jnp.minimum(u, ub), u)
+        u = jnp.where(low & ~high, jnp.maximum(u, ub), u)
+        out.append(jnp.where(low & high, ub, u))
+    return out

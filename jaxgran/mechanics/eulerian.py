@@ -109,7 +109,8 @@ def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
 
 @jax.named_call
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
-               field_limiter: str | None = None, vapour_fill: float = 0.0, thinc: float = 0.0):
+               field_limiter: str | None = None, vapour_fill: float = 0.0, thinc: float = 0.0,
+               face_u=None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
@@ -120,6 +121,9 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             vapour_fill: nodes holding less than about this share of a full node [-] carry
             no derivative of their velocity (:func:`_velocity`; 0: exact derivatives);
             thinc: steepness of evf's THINC face values (``advection.sweep``; 0: the limiter).
+            face_u: the normal velocity [m/s] on the faces of each axis that carries the cell
+            fields (default: :func:`face_velocities` of ``vel``; the mechanics pass theirs, held
+            out of moving bodies by :func:`jaxgran.mechanics.contact.face_contact`).
     Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
     fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
@@ -129,7 +133,7 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
     fl = field_limiter or limiter
     tiny = 1e-12 * jnp.max(mass_n)
     full_mass = rho * grid.cell_volume
-    face_u = face_velocities(vel, grid)
+    face_u = face_velocities(vel, grid) if face_u is None else list(face_u)
     axes = list(range(grid.dim))
 
     def run(order):

@@ -378,7 +378,14 @@ class GranularMechanics(Motion):
         torque = jnp.stack(torques) if torques else jnp.zeros((0,), vel.dtype)
         new = dataclasses.replace(new, vel=vel, force=force, torque=torque.astype(vel.dtype),
                                   gamma_dot=gamma_dot)
-        kin = Kinematics(tuple(face_velocities(vel, grid)), gamma_dot, self.solid(grid))
+        face_u = face_velocities(vel, grid)
+        for body in self.bodies:
+            if body.moves_shape:  # a body whose cells change: held out of them on the faces too
+                covered = body.distance(grid.cell_centers(vel.dtype), tb, params) < 0
+                body_u = [body.velocity(grid.face_centers(a, vel.dtype), tb, params)[..., a]
+                          for a in range(grid.dim)]
+                face_u = contact.face_contact(face_u, grid, covered, body_u)
+        kin = Kinematics(tuple(face_u), gamma_dot, self.solid(grid))
         return dataclasses.replace(state, mechanics=new), kin
 
     def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
@@ -393,7 +400,8 @@ class GranularMechanics(Motion):
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                             limiter=limiter, field_limiter=self.field_limiter,
-                                            vapour_fill=self.vapour_fill, thinc=scheme.thinc)
+                                            vapour_fill=self.vapour_fill, thinc=scheme.thinc,
+                                            face_u=kin.face_vel)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)

@@ -461,10 +461,11 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     grid's plane z = 0 (no empty cells below it: the remap's free-surface reconstruction would
     take them for a surface); ``height`` [m] (default twice the taller of the bed and the
     blades, plus 2 dx) is the grid's top, open.
-    Known defect (measured in ``tests/test_bladed_mixer.py``): nodes on a blade's edges take
-    the SDF's bisector normal, keep a velocity component into one face after contact, and the
-    remap's node-averaged face velocities let material into the blade's cells (0.27 % of the
-    bed in 0.07 s in a still 100 mm vessel).
+    The remap's face velocities are held out of the rotor's cells
+    (:func:`jaxgran.mechanics.contact.face_contact`); a known defect remains at the blades'
+    edges, where nodes take the SDF's bisector normal and keep a velocity into one face after
+    node contact (~2 cm/s in a still bed, with plastic rates up to 5 1/s in the cells beside;
+    ``tests/test_bladed_mixer.py``).
     ``split``: the colours, ``"top_bottom"`` (c = 1 in the lower half of the bed) or
     ``"left_right"`` (c = 1 at x < 0)."""
     _sizes(dx, 2, diameter=diameter, shaft=shaft, blade_height=blade_height,
