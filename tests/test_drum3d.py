@@ -70,3 +70,9 @@ def test_3d_drum_inputs_refused_by_name():
         jg.Params(mu_end=-0.1)
     with pytest.raises(jg.ParameterError, match="friction"):
         jg.geometry.rigid.MovingBody(None, jg.geometry.rigid.RigidMotion((0.0, 0.0)), friction="phi")
+    from jaxgran.mechanics.granular import GranularMechanics
+
+    with pytest.raises(jg.ParameterError, match="gravity"):  # checked before end_wall_axes reads it
+        GranularMechanics(gravity=9.81, end_wall_axes=(2,))
+    with pytest.raises(jg.ParameterError, match="end_wall_axes"):
+        GranularMechanics(gravity=(0.0, -9.81), end_wall_axes=(2,))
