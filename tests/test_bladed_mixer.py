@@ -64,6 +64,15 @@ def test_bad_geometry_is_refused_by_name(change, field):
         jg.scenes.bladed_mixer(**{**SMALL, **change})
 
 
+def test_face_contact_is_for_bodies_whose_shape_moves():
+    from jaxgran.geometry.rigid import MovingBody, RigidMotion
+    from jaxgran.geometry.shapes import Circle
+
+    assert jg.scenes.bladed_mixer(**SMALL).motion.bodies[2].face_contact
+    with pytest.raises(ParameterError, match="face_contact"):
+        MovingBody(Circle((0.0, 0.0), 0.1), RigidMotion((0.0, 0.0)), moves_shape=False, face_contact=True)
+
+
 def _run(scene, params, steps):
     run = jg.simulate_pure(scene, params, steps * scene.dt, steps * scene.dt)
     return run, run.final.mechanics

@@ -63,16 +63,22 @@ class MovingBody:
     ``Params.omega`` (traced) instead of ``motion.omega``; ``moves_shape`` is False for a body
     whose shape is invariant under its own rotation (a drum wall), which skips the mapping;
     ``friction`` names the :class:`jaxgran.Params` field of its Coulomb coefficient (``"mu"``;
-    a 3D drum's end walls ``"mu_end"``)."""
+    a 3D drum's end walls ``"mu_end"``); ``face_contact`` also holds the remap's face velocities
+    out of the cells it covers (:func:`jaxgran.mechanics.contact.face_contact`; a body whose
+    shape moves only: the bladed mixer's rotor)."""
 
     sdf: object
     motion: RigidMotion
     spin_with_rpm: bool = True
     moves_shape: bool = True
     friction: str = "mu"
+    face_contact: bool = False
 
     def __post_init__(self):
         require(self.friction in FRICTIONS, "friction", self.friction, f"one of {FRICTIONS} (Params fields)")
+        require(not self.face_contact or self.moves_shape, "face_contact", self.face_contact,
+                "False for a body of fixed shape (moves_shape=False: the rigid velocity on its staircase "
+                "faces would move material across them)")
 
     def omega(self, params):
         return params.omega if self.spin_with_rpm else self.motion.omega

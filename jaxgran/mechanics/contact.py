@@ -119,7 +119,8 @@ def _neighbours(cells, grid: Grid, axis: int):
 
 @jax.named_call
 def face_contact(face_u, grid: Grid, covered, body_face_u):
-    """The remap's face velocities held out of a body's cells: no penetration on the faces.
+    """The remap's face velocities held out of a body's cells: no penetration on the faces
+    (for the bodies with ``MovingBody.face_contact``).
 
     Node contact (:func:`apply_contact`) projects each node with one normal, so a node on a
     body's edge or corner (the SDF's bisector normal) keeps a velocity into one of its faces,

@@ -380,7 +380,7 @@ class GranularMechanics(Motion):
                                   gamma_dot=gamma_dot)
         face_u = face_velocities(vel, grid)
         for body in self.bodies:
-            if body.moves_shape:  # a body whose cells change: held out of them on the faces too
+            if body.face_contact:  # held out of the body's cells on the faces too
                 covered = body.distance(grid.cell_centers(vel.dtype), tb, params) < 0
                 body_u = [body.velocity(grid.face_centers(a, vel.dtype), tb, params)[..., a]
                           for a in range(grid.dim)]

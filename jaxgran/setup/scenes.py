@@ -461,8 +461,8 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     grid's plane z = 0 (no empty cells below it: the remap's free-surface reconstruction would
     take them for a surface); ``height`` [m] (default twice the taller of the bed and the
     blades, plus 2 dx) is the grid's top, open.
-    The remap's face velocities are held out of the rotor's cells
-    (:func:`jaxgran.mechanics.contact.face_contact`); a known defect remains at the blades'
+    The remap's face velocities are held out of the rotor's cells (``MovingBody.face_contact``,
+    :func:`jaxgran.mechanics.contact.face_contact`); a known defect remains at the blades'
     edges, where nodes take the SDF's bisector normal and keep a velocity into one face after
     node contact (~2 cm/s in a still bed, with plastic rates up to 5 1/s in the cells beside;
     ``tests/test_bladed_mixer.py``).
@@ -502,7 +502,7 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     arms = tuple(Blade(centre, half_length, 0.5 * blade_height, 0.5 * blade_thickness,
                        360.0 * k / blades, rake_deg, bevel_deg, root) for k in range(blades))
     rotor_shape = Union((Circle((0.0, 0.0), 0.5 * shaft),) + arms)
-    rotor = MovingBody(rotor_shape, axis)
+    rotor = MovingBody(rotor_shape, axis, face_contact=True)
     flow = GranularMechanics(bodies=(floor, wall, rotor), gravity=(0.0, 0.0, -9.81), material=material,
                              safety=safety, hourglass=hourglass, end_wall_axes=(2,))
     bed = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape),
