@@ -24,6 +24,7 @@ Writes DIR/b4/result.json, b4_high_shear_mixer.png and one HDF5 run per speed (f
 from __future__ import annotations
 
 import numpy as np
+from b3_bladed_mixer import cell_velocity  # the 3D cell mean of the nodal velocity
 from common import log, start
 
 import jaxgran as jg
@@ -41,13 +42,6 @@ def flags(parser):
     parser.add_argument("--rpm", type=float, nargs="+", default=None, help="blade speeds [rev/min]")
 
 
-def cell_mean(vel):
-    """Cell means of the nodal velocity (3D): the average of each cell's eight corners."""
-    n = [s - 1 for s in vel.shape[:3]]
-    corners = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
-    return 0.125 * sum(vel[i:i + n[0], j:j + n[1], k:k + n[2]] for i, j, k in corners)
-
-
 def analyse(scene, traj, quarter):
     grid, R = scene.grid, 0.5 * DIAMETER
     x, y, z = (np.asarray(c) for c in grid.cell_centers(np.float64))
@@ -62,7 +56,7 @@ def analyse(scene, traj, quarter):
     profile = np.bincount(radial[inside], depth[inside], len(edges) - 1) / np.maximum(n, 1)
     evf = np.asarray(traj.evf[-1], np.float64)
     full = evf > 0.5
-    v = cell_mean(np.asarray(traj.mechanics.vel[-1], np.float64))
+    v = cell_velocity(np.asarray(traj.mechanics.vel[-1], np.float64))
     speed = np.linalg.norm(v, axis=-1)
     p, q = stress_invariants(np.asarray(traj.mechanics.stress[-1], np.float64))
     pdfs = {}
