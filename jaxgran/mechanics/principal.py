@@ -110,9 +110,9 @@ def eigh3(t, sweeps: int = JACOBI_SWEEPS):
     as ``jnp.linalg.eigh`` returns them, by cyclic Jacobi rotations (Golub & Van Loan 2013,
     section 8.5) on each tensor's six entries.
 
-    Every rotation is elementwise arithmetic on the batch, so XLA fuses the whole solve into a
-    few kernels (LAPACK's batched ``eigh`` is a custom call per batch, several times slower on
-    a 3D grid's cells). Each rotation zeroes the entry (p, q) with the stable tangent
+    Every rotation is elementwise arithmetic on the batch, so XLA compiles it into fused kernels
+    with no custom call (LAPACK's batched ``eigh`` is a custom call per batch: 1.8-2x slower on 32^3
+    tensors, ``benchmarks/eigen3.py``). Each rotation zeroes the entry (p, q) with the stable tangent
     t = sign(theta) / (|theta| + sqrt(theta^2 + 1)), theta = (a_qq - a_pp) / (2 a_pq), the
     smaller of the two angles, so the diagonal moves by t a_pq only; convergence is quadratic,
     and ``sweeps`` fixes the work (no data-dependent loop, so ``vmap`` and ``jit`` see one
