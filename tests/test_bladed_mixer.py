@@ -56,7 +56,7 @@ def test_bed_volume_is_the_vessel_less_the_rotor():
 @pytest.mark.parametrize("change, field", [
     ({"blades": 0}, "blades"), ({"blades": 2.0}, "blades"), ({"blades": 9}, "blades"),
     ({"tip_gap": 0.05}, "tip_gap"), ({"bottom_gap": -1e-3}, "bottom_gap"), ({"rake_deg": 90.0}, "rake_deg"),
-    ({"height": 0.025}, "height"), ({"split": "random"}, "split"), ({"dx": 6e-3}, "dx"),
+    ({"height": 0.025}, "height"), ({"split": "layered"}, "split"), ({"dx": 6e-3}, "dx"),
     ({"shaft": 0.06}, "shaft"), ({"bevel_deg": 10.0}, "bevel_deg"),
 ])
 def test_bad_geometry_is_refused_by_name(change, field):
@@ -129,3 +129,41 @@ def test_turning_blades_heap_the_bed_ahead_and_feel_its_resistance():
     front = np.broadcast_to(ahead[..., None], v_t.shape) & (np.asarray(run.evf[-1]) > 0.5)
     assert v_t[front].mean() > 0.1 * 2.0 * 0.03  # moving forward at > 10 % of the blade speed there
     assert float(mech.torque[2]) < 0
+
+
+def test_mixed_and_random_colourings():
+    """"mixed": c = 1/2 in every bed cell; "random": 1/2 plus noise within RANDOM_NOISE, the same
+    for the same seed and another for another seed."""
+    from jaxgran.setup.initial import RANDOM_NOISE
+
+    params = jg.Params()
+    _, mixed = setup(jg.scenes.bladed_mixer(**SMALL, split="mixed"), params)
+    bed = np.asarray(mixed.evf) > 0
+    np.testing.assert_array_equal(np.asarray(mixed.conc[0])[bed], 0.5)
+    c = [np.asarray(setup(jg.scenes.bladed_mixer(**SMALL, split="random", seed=s), params)[1].conc[0])[bed]
+         for s in (0, 0, 1)]
+    assert np.abs(c[0] - 0.5).max() <= RANDOM_NOISE and np.std(c[0]) > 0.5 * RANDOM_NOISE / math.sqrt(3)
+    np.testing.assert_array_equal(c[0], c[1])
+    assert np.abs(c[0] - c[2]).max() > 0.5 * RANDOM_NOISE
+
+
+def test_percolation_in_the_stirred_bed_sinks_the_small_species():
+    """C7 in brief: a well-mixed bed stirred at 2 rad/s for 0.15 s with percolation (l_seg = 2 mm,
+    chi = 0.1): the small species' centre of mass (conc[0]) drops below the large one's (by 0.5 mm
+    in this run), the species amounts (cell mass times c, rotor cells included) stay conserved to
+    round-off."""
+    params = jg.Params(E=1e5, rho=1500.0, phi=25.0, psi=0.1, rpm=120.0 / (2 * math.pi), chi=0.1, d_p=1e-3,
+                       l_seg=2e-3)
+    scene = jg.scenes.bladed_mixer(**SMALL, params=params, split="random",
+                                   effects=("mechanics", "convection", "diffusion", "percolation"))
+    run = jg.simulate_pure(scene, params, 0.15, 0.15)
+    z = np.asarray(scene.grid.cell_centers(np.float64)[2])
+
+    def heights(k):
+        m, c = np.asarray(run.mechanics.m[k], np.float64), np.asarray(run.conc[k][0])
+        return (m * c * z).sum() / (m * c).sum(), (m * (1 - c) * z).sum() / (m * (1 - c)).sum(), (m * c).sum()
+
+    (s0, l0, a0), (s1, l1, a1) = heights(0), heights(-1)
+    assert abs(s0 - l0) < 2e-4  # m: mixed at the start
+    assert l1 - s1 > 1e-4 + (l0 - s0)  # the small species below the large one
+    assert abs(a1 - a0) <= 1e-12 * a0

@@ -132,6 +132,13 @@ def _level(amount, target, lo: float, hi: float, iterations: int = 60):
     return y - jnp.where(slope > 0, (amount(y) - target) / safe, 0.0)
 
 
+def noisy(c0: float, shape, seed: int, dtype):
+    """``c0`` [-] plus uniform noise of half-width :data:`RANDOM_NOISE` drawn with ``seed``,
+    clipped to [0, 1]: a well-mixed bidisperse bed."""
+    noise = np.random.default_rng(seed).uniform(-RANDOM_NOISE, RANDOM_NOISE, shape)
+    return jnp.clip(c0 + jnp.asarray(noise, dtype), 0.0, 1.0)
+
+
 def ramp(x, width):
     """1 below 0, 0 above, linear over ``width`` [m] about 0: a level's cell fraction."""
     return jnp.clip(0.5 - x / width, 0.0, 1.0)
@@ -151,8 +158,7 @@ def colouring(split: str, evf, grid: Grid, center, c0: float = 0.5, seed: int = 
     if split == "mixed":
         return jnp.full(grid.shape, c0, evf.dtype)
     if split == "random":
-        noise = np.random.default_rng(seed).uniform(-RANDOM_NOISE, RANDOM_NOISE, grid.shape)
-        return jnp.clip(c0 + jnp.asarray(noise, evf.dtype), 0.0, 1.0)
+        return noisy(c0, grid.shape, seed, evf.dtype)
     lo, hi = grid.origin[1], grid.origin[1] + grid.lengths[1]
     half = _level(lambda h: jnp.sum(evf * ramp(y - h, grid.dx)), 0.5 * jnp.sum(evf), lo, hi)
     return ramp(y - half, grid.dx)
@@ -227,12 +233,18 @@ class ShapedBed:
 @dataclass(frozen=True)
 class Region:
     """Material inside the region ``sdf`` (volume fraction from 4x4 sub-samples per cell in 2D,
-    2x2x2 in 3D), coloured c = 1 below ``split_at`` [m] along ``split_axis`` (c = 1 everywhere
-    when ``split_at`` is None)."""
+    2x2x2 in 3D), coloured c = 1 below ``split_at`` [m] along ``split_axis``; when ``split_at``
+    is None, c = ``c0`` everywhere or, with ``seed``, ``c0`` plus uniform noise of half-width
+    :data:`RANDOM_NOISE` drawn with it (:func:`noisy`)."""
 
     sdf: Callable
     split_axis: int = 1
     split_at: float | None = None
+    c0: float = 1.0
+    seed: int | None = None
+
+    def __post_init__(self):
+        require(0 <= self.c0 <= 1, "c0", self.c0, "0 <= c0 <= 1 [-]")
 
     def state(self, params, grid: Grid, kin, dtype) -> State:
         s = 4 if grid.dim == 2 else 2
@@ -242,6 +254,10 @@ class Region:
         inside = (self.sdf(tuple(jnp.asarray(p, dtype) for p in pts)) < 0).astype(dtype)
         shape = sum(((n, s) for n in grid.shape), ())
         evf = inside.reshape(shape).mean(axis=tuple(range(1, 2 * grid.dim, 2)))
-        x = grid.cell_centers(dtype)[self.split_axis]
-        c = jnp.ones(grid.shape, dtype) if self.split_at is None else ramp(x - self.split_at, grid.dx)
+        if self.split_at is not None:
+            c = ramp(grid.cell_centers(dtype)[self.split_axis] - self.split_at, grid.dx)
+        elif self.seed is None:
+            c = jnp.full(grid.shape, self.c0, dtype)
+        else:
+            c = noisy(self.c0, grid.shape, self.seed, dtype)
         return State.create(jnp.asarray(evf, dtype), c.astype(dtype))

@@ -432,7 +432,7 @@ def two_blade_mixer(diameter: float = 0.1, shaft: float = 0.016, blade_thickness
                  _flow_scheme(scheme), up_axis=1, precision=precision)
 
 
-MIXER_SPLITS = ("top_bottom", "left_right")
+MIXER_SPLITS = ("top_bottom", "left_right", "mixed", "random")
 
 
 def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2, blade_height: float = 0.04,
@@ -441,7 +441,8 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
                  height: float | None = None, dx: float = 5e-3,
                  effects=("mechanics", "convection"), split: str = "top_bottom", dt: float | None = None,
                  material: str = "mohr_coulomb", safety: float = 0.5, hourglass: float = 0.05,
-                 scheme: Scheme | None = None, precision: str = "float32", params=None) -> Scene:
+                 scheme: Scheme | None = None, precision: str = "float32", params=None,
+                 seed: int = 0) -> Scene:
     """B3 / B4: a 3D cylindrical vessel (vertical axis z, gravity along -z) of inner ``diameter``
     [m] with a flat floor, filled to ``fill_height`` [m] at rest (at-rest stress), stirred by
     ``blades`` flat blades evenly spaced on a vertical shaft of diameter ``shaft`` [m]
@@ -466,8 +467,10 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     edges, where nodes take the SDF's bisector normal and keep a velocity into one face after
     node contact (~2 cm/s in a still bed, with plastic rates up to 5 1/s in the cells beside;
     ``tests/test_bladed_mixer.py``).
-    ``split``: the colours, ``"top_bottom"`` (c = 1 in the lower half of the bed) or
-    ``"left_right"`` (c = 1 at x < 0)."""
+    ``split``: the colours, ``"top_bottom"`` (c = 1 in the lower half of the bed),
+    ``"left_right"`` (c = 1 at x < 0), ``"mixed"`` (c = 1/2) or ``"random"`` (a well-mixed
+    bidisperse bed, C7: c = 1/2 plus seeded noise, :class:`jaxgran.setup.initial.Region`; ``seed``
+    draws it); with percolation ``conc[0]`` is the small species, which sinks."""
     _sizes(dx, 2, diameter=diameter, shaft=shaft, blade_height=blade_height,
            blade_thickness=blade_thickness, fill_height=fill_height)
     R = 0.5 * diameter
@@ -507,7 +510,8 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
                              safety=safety, hourglass=hourglass, end_wall_axes=(2,))
     bed = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape),
                         Box((-far, -far, -far), (far, far, float(fill_height)))))
-    initial = (Region(bed, split_axis=2, split_at=0.5 * fill_height) if split == "top_bottom"
-               else Region(bed, split_axis=0, split_at=0.0))
+    initial = {"top_bottom": Region(bed, split_axis=2, split_at=0.5 * fill_height),
+               "left_right": Region(bed, split_axis=0, split_at=0.0),
+               "mixed": Region(bed, c0=0.5), "random": Region(bed, c0=0.5, seed=seed)}[split]
     return Scene("bladed_mixer", grid, flow, initial, tuple(effects), dt or _flow_dt(dx, safety, params),
                  _flow_scheme(scheme), up_axis=2, precision=precision)
