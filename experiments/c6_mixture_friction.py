@@ -32,9 +32,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from common import PRECISION, log, start  # noqa: E402  (switches on x64)
+from common import PRECISION, bed_shares, log, start  # noqa: E402  (switches on x64)
 
 import jaxgran as jg  # noqa: E402
 
@@ -48,24 +47,6 @@ RUNS = (  # label, mixture_friction, params changes
     ("mean", False, {"phi": 0.5 * (PHI_SMALL + PHI_LARGE)}),
     ("mixture, no segregation", True, {"phi": PHI_SMALL, "phi_l": PHI_LARGE, "l_seg": 0.0}),
 )
-
-
-def shares(traj, grid) -> tuple[np.ndarray, np.ndarray]:
-    """Per save, the small grains' share [-] in the core (full cells within R / 4 of the bed's
-    centre of mass) and in the surface cells (full cells under a cell less than half full)."""
-    evf, c = np.asarray(traj.evf), np.asarray(traj.conc[:, 0])
-    x, y = (np.asarray(a) for a in grid.cell_centers(jnp.float64)[:2])
-    core, top = [], []
-    for e, s in zip(evf, c):
-        w = e.sum()
-        cx, cy = (e * x).sum() / w, (e * y).sum() / w
-        full = e > 0.5
-        near = full & (np.hypot(x - cx, y - cy) < 0.25 * DIAMETER / 2)
-        above = np.concatenate([e[:, 1:], np.zeros_like(e[:, :1])], axis=1)  # the cell above (+y)
-        surface = full & (above < 0.5)
-        core.append(float((e * s)[near].sum() / e[near].sum()))
-        top.append(float((e * s)[surface].sum() / e[surface].sum()))
-    return np.array(core), np.array(top)
 
 
 def figure(path: str, results: dict, final, grid) -> None:
@@ -116,7 +97,7 @@ def main():
         solid = scene.motion.solid(scene.grid)
         seg = np.asarray(jg.metrics.segregation_index(traj))
         angle = np.abs(np.asarray(jg.bed.repose_angle(traj.evf, scene.grid, chord, solid)))
-        core, top = shares(traj, scene.grid)
+        core, top = bed_shares(traj.evf, traj.conc[:, 0], scene.grid, 0.25 * DIAMETER / 2)
         t = np.asarray(traj.t)
         per_rev = int(round(60.0 / RPM / SAVE))
         first, last = float(angle[1:per_rev + 1].mean()), float(angle[-per_rev:].mean())

@@ -188,3 +188,22 @@ def dem_mixing_index_5mm(traj):
     """:func:`dem_mixing_index` on the 5 mm bins of ``M_aroundP_5mm`` (a named function, so a
     calibration target that uses it has a stable name)."""
     return dem_mixing_index(traj, 5e-3)
+
+
+def bed_shares(evf, c, grid, core_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per save of the quasi-2D drum fields ``evf``, ``c`` ``(saves, nx, ny)``: the share [-] of
+    species c in the bed's core (full cells within ``core_radius`` [m] of the bed's centre of
+    mass) and in its surface cells (full cells under a cell less than half full)."""
+    evf, c = np.asarray(evf, np.float64), np.asarray(c, np.float64)
+    x, y = (np.asarray(a) for a in grid.cell_centers(jax.numpy.float64)[:2])
+    core, top = [], []
+    for e, s in zip(evf, c):
+        w = e.sum()
+        cx, cy = (e * x).sum() / w, (e * y).sum() / w
+        full = e > 0.5
+        near = full & (np.hypot(x - cx, y - cy) < core_radius)
+        above = np.concatenate([e[:, 1:], np.zeros_like(e[:, :1])], axis=1)  # the cell above (+y)
+        surface = full & (above < 0.5)
+        core.append(float((e * s)[near].sum() / e[near].sum()))
+        top.append(float((e * s)[surface].sum() / e[surface].sum()))
+    return np.array(core), np.array(top)
