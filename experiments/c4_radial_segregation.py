@@ -195,11 +195,12 @@ def table(title, st):
     print(f"\n{title}: sweep of {st['runs']} runs {st['sweep_wall_s']:.1f} s, the same as a loop "
           f"{st['loop_wall_s']:.1f} s ({st['batch_speedup']:.2f}x; compilation included in both); loop and "
           f"sweep I(t) agree to {st['loop_vs_sweep_max_abs_I']:.1e}")
-    print("| run | I start / plateau | t_half [s] | small share in the core at the end |")
-    print("|---|---|---|---|")
+    print("| run | I start / least / end | I plateau | t_half [s] | small share in the core at the end |")
+    print("|---|---|---|---|---|")
     for key, r in st["rows"].items():
-        print(f"| {key} | {r['I'][0]:.3f} / {r['plateau']:.3f} | {r['t_half_s']:.1f} | "
-              f"{r['core_share']:.3f} |", flush=True)
+        s = r["I"]
+        print(f"| {key} | {s[0]:.3g} / {s.min():.3g} / {s[-1]:.3g} | {r['plateau']:.3f} | "
+              f"{r['t_half_s']:.1f} | {r['core_share']:.3f} |", flush=True)
 
 
 def main():
