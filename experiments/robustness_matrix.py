@@ -41,13 +41,14 @@ time, plus a few combinations:
 Full mode runs one revolution per case (at the case's own speed), quick mode a tenth of one.
 ``tests/test_hard_cases.py`` runs the same cases (a reduced set by default, all with ``-m hard``).
 
-Run:  python experiments/robustness_matrix.py [--quick] [--out DIR]
+Run:  python experiments/robustness_matrix.py [--quick] [--out DIR] [--resume]
           [--case NAME [--case NAME ...] [--field-limiter superbee] [--precision float64]]
 Writes DIR/robustness/result.json (one record per case) and the table: docs/robustness.md in
-full mode, DIR/robustness/robustness.md in quick mode. With --case only the named cases run
-and their rows are printed (docs/robustness.md is left as it is); --field-limiter then swaps
-the flow cases' remap limiter of stress, velocity and concentrations, --precision the cases'
-precision (diagnostics).
+full mode, DIR/robustness/robustness.md in quick mode; DIR/robustness/records.jsonl gets each
+case as it finishes, and --resume keeps those and runs the rest (after a killed run). With
+--case only the named cases run and their rows are printed (docs/robustness.md is left as it
+is); --field-limiter then swaps the flow cases' remap limiter of stress, velocity and
+concentrations, --precision the cases' precision (diagnostics).
 """
 
 from __future__ import annotations
@@ -705,6 +706,9 @@ def options(parser):
                              "concentrations (default: the scene's, van Leer)")
     parser.add_argument("--precision", choices=("float32", "float64"), default=None,
                         help="with --case: run the cases in this precision instead of their own")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the cases already in OUT/robustness/records.jsonl (a killed run's) "
+                             "and run the rest")
 
 
 def run_only(exp, names, field_limiter, precision=None):
@@ -731,17 +735,32 @@ def main():
         run_only(exp, exp.args.case, exp.args.field_limiter, exp.args.precision)
         return
     fraction = 0.1 if exp.quick else 1.0
-    records = []
+    journal = Path(exp.path("records.jsonl"))  # one line per finished case, so a killed run resumes
+    done = {}
+    if exp.args.resume and journal.exists():
+        for line in journal.read_text().splitlines():
+            r = json.loads(line)
+            done[r["name"]] = Record(**r)
+        log(f"[robustness] resuming: {len(done)} cases kept from {journal}")
+    elif journal.exists():
+        journal.unlink()
+    records, wall = [], sum(r.wall_s + r.grad_s for r in done.values())
+    started = time.perf_counter()
     for i, case in enumerate(CASES):
-        if i and case.kind != CASES[i - 1].kind:
+        if case.name in done:
+            records.append(done[case.name])
+            continue
+        if records and case.kind != records[-1].kind:
             # one process compiles every case: drop the previous base's executables, or their
             # memory maps run out (LLVM "Cannot allocate memory" at the 53rd case)
             jax.clear_caches()
         rec = run_case(case, fraction)
         records.append(rec)
+        with journal.open("a") as f:
+            f.write(json.dumps(plain(vars(rec))) + "\n")
         log(f"[robustness] {case.name}: {rec.outcome} ({rec.wall_s:.1f} + {rec.grad_s:.1f} s) "
             f"{rec.message[:200]}")
-    wall = time.perf_counter() - exp.started
+    wall += time.perf_counter() - started  # a resumed run: the kept cases' own times plus this run's
     text = document(records, exp.quick, wall)
     doc = Path(exp.path("robustness.md")) if exp.quick else DOC
     doc.write_text(text)
