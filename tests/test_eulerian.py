@@ -144,27 +144,3 @@ def test_nodal_velocity_ramps_in_continuously_above_the_empty_node_threshold():
     share = np.clip(np.asarray(mass) / tiny - 1.0, 0.0, 1.0)
     np.testing.assert_allclose(out, share * v, rtol=1e-12, atol=1e-15)
     assert abs(out[3] - out[2]) < 1e-8 and abs(out[6] - out[5]) < 1e-8
-
-
-def test_stress_in_nearly_drained_cells_is_not_clipped_to_the_unit_interval():
-    """Cells holding under 1e3 eps of material (1.2e-4 in float32) clip concentrations to [0, 1]
-    (round-off over a drained cell); a stress field rides along unclipped: a uniform -100 Pa
-    stays -100 Pa there, while the concentration beside it stays a concentration."""
-    from jaxgran.core.stencils import concentration
-
-    material = jnp.asarray([1e-5, 0.5], jnp.float32)
-    species = jnp.stack([1.5 * material, -100.0 * material])
-    old = jnp.zeros_like(species)
-    np.testing.assert_allclose(np.asarray(concentration(species, material, old, n_bounded=1)),
-                               [[1.0, 1.5], [-100.0, -100.0]], rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(concentration(species, material, old)), [[1.0, 1.5], [0.0, -100.0]],
-                               rtol=1e-6)
-    grid = Grid((8, 6), 0.01)
-    evf = jnp.full(grid.shape, 0.8, jnp.float32).at[:, -1].set(5e-5)  # a nearly drained top row
-    vel = jnp.zeros(grid.node_shape + (2,), jnp.float32).at[2:-2, 2:-2, 0].set(0.3)
-    fields = jnp.stack([jnp.full(grid.shape, 0.5, jnp.float32), jnp.full(grid.shape, -100.0, jnp.float32)])
-    _, new_evf, new_fields, _ = remap_step(vel, evf, fields, grid, 0.005, RHO, 0, n_conc=1)
-    low = np.asarray(new_evf) < 1e3 * np.finfo(np.float32).eps
-    assert low.any()
-    np.testing.assert_allclose(np.asarray(new_fields[1])[low], -100.0, rtol=1e-4)
-    np.testing.assert_allclose(np.asarray(new_fields[0]), 0.5, rtol=1e-4)

@@ -62,24 +62,18 @@ def divergence(flux, grid, axis: int):
     return take(flux, grid, axis, 1, n) - take(flux, grid, axis, 0, n)
 
 
-def concentration(species, material, old, n_bounded: int | None = None):
-    """c = ``species / material`` per cell [-] for fields ``(k, *shape)``. Exact where the cell
-    holds more than 1e3 eps of material; below that, where c is float round-off over a nearly
-    drained cell, the first ``n_bounded`` fields (default all: concentrations) are clipped to
-    [0, 1] (the species amount, which conservation needs, then changes by at most 1e3 eps times
-    the clip: 1e-9 of a cell in float32), the others (stress [Pa], plastic strain) keep the ratio;
-    the ``old`` value in cells holding less than 1e3 sqrt(smallest normal) (empty: the reverse
-    pass's 1 / material^2 stays finite there).
+def concentration(species, material, old):
+    """c = ``species / material`` per cell [-]. Exact where the cell holds more than 1e3 eps
+    of material; clipped to [0, 1] below that, where c is float round-off over a nearly drained
+    cell (the species amount, which conservation needs, then changes by at most 1e3 eps times
+    the clip: 1e-9 of a cell in float32); the ``old`` c in cells holding less than
+    1e3 sqrt(smallest normal) (empty: the reverse pass's 1 / material^2 stays finite there).
     Why not keep the old c below 1e3 eps, as before: that is 1.2e-4 in float32, and every
     free-surface cell the remap drained below it created or lost species (3e-4 of the species
     per drum revolution)."""
     info = jnp.finfo(material.dtype)
     c = ratio_or_keep(species, material, old, 1e3 * jnp.sqrt(info.tiny))
-    exact = material > 1e3 * info.eps
-    if n_bounded is not None:
-        unbounded = (jnp.arange(c.shape[0]) >= n_bounded).reshape((-1,) + (1,) * (c.ndim - 1))
-        exact = exact | unbounded
-    return jnp.where(exact, c, jnp.clip(c, 0.0, 1.0))
+    return jnp.where(material > 1e3 * info.eps, c, jnp.clip(c, 0.0, 1.0))
 
 
 def unit_interval(c):

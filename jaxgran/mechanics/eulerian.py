@@ -110,7 +110,7 @@ def _velocity(mom, mass, tiny, vapour_fill: float, full_mass):
 @jax.named_call
 def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = "vanleer",
                field_limiter: str | None = None, vapour_fill: float = 0.0, thinc: float = 0.0,
-               face_u=None, n_conc: int = 0):
+               face_u=None):
     """Remap one Lagrangian step's motion ``dt`` [s] back onto the grid.
 
     Args:
@@ -124,8 +124,6 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
             face_u: the normal velocity [m/s] on the faces of each axis that carries the cell
             fields (default: :func:`face_velocities` of ``vel``; the mechanics pass theirs, held
             out of moving bodies by :func:`jaxgran.mechanics.contact.face_contact`).
-            n_conc: how many leading ``fields`` are concentrations, clipped to [0, 1] in nearly
-            drained cells (``stencils.concentration``); the others keep their exact ratio.
     Returns (vel, evf, fields, the material flux through the faces of each axis [-] (cell-volume
     fractions, positive towards +axis), with ``evf_new = evf - sum_a div(flux[a])``).
     """
@@ -146,7 +144,7 @@ def remap_step(vel, evf, fields, grid: Grid, dt, rho, parity, *, limiter: str = 
                 courant = face_u[a] * (dt / grid.dx) * stencils.wall_mask(grid, a, evf_.dtype)
                 evf_, fields_, vol_flux = remap.sweep(evf_, fields_, courant, None, None, grid, a,
                                                       limiter, dilatation=False, field_limiter=fl,
-                                                      thinc=thinc, n_bounded=n_conc)
+                                                      thinc=thinc)
                 fluxes[a] = vol_flux
                 mass_flux = rho * grid.cell_volume * dual_flux(vol_flux, grid, a)
                 dual_cr = dual_flux(courant, grid, a)

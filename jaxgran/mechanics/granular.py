@@ -401,7 +401,7 @@ class GranularMechanics(Motion):
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
                                             limiter=limiter, field_limiter=self.field_limiter,
                                             vapour_fill=self.vapour_fill, thinc=scheme.thinc,
-                                            face_u=kin.face_vel, n_conc=0 if self.subcycled else ns)
+                                            face_u=kin.face_vel)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
         # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
         # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)

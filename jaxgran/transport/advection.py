@@ -191,7 +191,7 @@ def interface_face_values(q, courant, grid, axis: int, limiter: str, beta: float
 
 
 def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilatation: bool,
-          field_limiter: str | None = None, thinc: float = 0.0, n_bounded: int | None = None):
+          field_limiter: str | None = None, thinc: float = 0.0):
     """One directional remap sweep of ``evf`` and ``conc`` by face Courant numbers ``courant``.
 
     ``conc`` may hold any per-material cell fields along its leading axis (concentrations,
@@ -199,8 +199,6 @@ def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilata
     and ``conc0`` are the indicator and fields frozen at the start of the step for the
     dilatation term. ``field_limiter`` (default ``limiter``) limits the fields' face values;
     ``thinc`` > 0 is the steepness of :func:`interface_face_values` for ``evf`` (0: the limiter).
-    ``n_bounded``: how many leading fields are concentrations in [0, 1]
-    (:func:`jaxgran.core.stencils.concentration`; default all).
     Returns the new (evf, conc, volume flux).
     """
     if thinc > 0:
@@ -214,7 +212,7 @@ def sweep(evf, conc, courant, full, conc0, grid, axis: int, limiter: str, dilata
         dil = full * stencils.divergence(courant, grid, axis)
         evf_new = evf_new + dil
         spec_new = spec_new + dil * conc0
-    return evf_new, stencils.concentration(spec_new, evf_new, conc, n_bounded), vol_flux
+    return evf_new, stencils.concentration(spec_new, evf_new, conc), vol_flux
 
 
 def convection_dt(kin, grid, cfl: float):
