@@ -70,7 +70,9 @@ def concentration(species, material, old):
     1e3 sqrt(smallest normal) (empty: the reverse pass's 1 / material^2 stays finite there).
     Why not keep the old c below 1e3 eps, as before: that is 1.2e-4 in float32, and every
     free-surface cell the remap drained below it created or lost species (3e-4 of the species
-    per drum revolution)."""
+    per drum revolution). The flow remap passes its stress and plastic strain through here
+    too: in such cells their ratio is round-off as well, and the clip leaves a stress in [0, 1]
+    Pa, near the free surface's zero (docs/theory.md, section 10)."""
     info = jnp.finfo(material.dtype)
     c = ratio_or_keep(species, material, old, 1e3 * jnp.sqrt(info.tiny))
     return jnp.where(material > 1e3 * info.eps, c, jnp.clip(c, 0.0, 1.0))
