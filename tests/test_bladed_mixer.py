@@ -150,7 +150,7 @@ def test_mixed_and_random_colourings():
 def test_percolation_in_the_stirred_bed_sinks_the_small_species():
     """C7 in brief: a well-mixed bed stirred at 2 rad/s for 0.15 s with percolation (l_seg = 2 mm,
     chi = 0.1): the small species' centre of mass (conc[0]) drops below the large one's (by 0.5 mm
-    in this run), the species amounts (cell mass times c, rotor cells included) stay conserved to
+    in a one-off run), the species amounts (cell mass times c, rotor cells included) stay conserved to
     round-off."""
     params = jg.Params(E=1e5, rho=1500.0, phi=25.0, psi=0.1, rpm=120.0 / (2 * math.pi), chi=0.1, d_p=1e-3,
                        l_seg=2e-3)
