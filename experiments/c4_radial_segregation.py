@@ -205,18 +205,17 @@ def table(title, st):
 
 def main():
     exp = start(__file__, __doc__)
-    global C4_GRID, C5_GRID
     c4_case, c5_case = dict(C4), dict(C5)
-    dx = 2e-3
+    dx, c4_grid, c5_grid = 2e-3, C4_GRID, C5_GRID
     if exp.quick:
         dx = 4e-3
         c4_case["revolutions"] = c5_case["revolutions"] = 3
-        C4_GRID = {"l_seg": [1e-3, 5e-3], "chi": [0.1, 1.0]}
-        C5_GRID = {"b_seg": [0.3, 1.0], "zeta": [1.0, 8.0]}
+        c4_grid = {"l_seg": [1e-3, 5e-3], "chi": [0.1, 1.0]}
+        c5_grid = {"b_seg": [0.3, 1.0], "zeta": [1.0, 8.0]}
     with h5py.File(exp.path("sweeps.h5"), "w") as h5:
-        c4, finals, grid = study(c4_case, dx, ("diffusion", "percolation", "convection"), C4_GRID, "c4", h5)
+        c4, finals, grid = study(c4_case, dx, ("diffusion", "percolation", "convection"), c4_grid, "c4", h5)
         table("C4 (percolation)", c4)
-        c5, _, _ = study(c5_case, dx, ("diffusion", "cahn_hilliard", "convection"), C5_GRID, "c5", h5)
+        c5, _, _ = study(c5_case, dx, ("diffusion", "cahn_hilliard", "convection"), c5_grid, "c5", h5)
         table("C5 (Cahn-Hilliard)", c5)
     meshes = {}
     if not exp.quick:

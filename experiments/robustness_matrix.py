@@ -746,7 +746,7 @@ def main():
         journal.unlink()
     records, wall = [], sum(r.wall_s + r.grad_s for r in done.values())
     started = time.perf_counter()
-    for i, case in enumerate(CASES):
+    for case in CASES:
         if case.name in done:
             records.append(done[case.name])
             continue
