@@ -11,6 +11,8 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 CASES = [
     ("calibrate_drum.ipynb", ("calibrate_fit.png", "calibrate_loss.png", "calibrate_chi.png")),
     ("parameter_study.ipynb", ("study_M_fill40.png", "study_final_M.png", "study_rate.png")),
+    ("drums.ipynb", ("drums_shapes.png", "drums_speed.png")),
+    ("bladed_mixers.ipynb", ("mixers_bed.png", "mixers_speed_pdf.png")),
     pytest.param("prescribed_drum.ipynb", ("drum_M.png", "drum_snapshots.png"), marks=pytest.mark.slow),
 ]
 
