@@ -56,7 +56,10 @@ class Grid:
         lower = np.asarray(lower, float)
         upper = np.asarray(upper, float)
         require(bool(np.all(upper > lower)), "grid box", (tuple(lower), tuple(upper)), "upper > lower")
-        n = np.maximum(1, np.rint((upper - lower) / dx)).astype(int)
+        counts = np.maximum(1.0, np.rint((upper - lower) / dx))  # floats: a huge count must not wrap
+        cells = float(np.prod(counts))
+        require(cells < 2**31, "dx", dx, f"a grid under 2^31 cells over the box ({cells:.3g} at this dx)")
+        n = counts.astype(int)
         centre = 0.5 * (lower + upper)
         origin = centre - 0.5 * n * dx
         return cls(tuple(int(v) for v in n), dx, tuple(float(v) for v in origin), periodic)

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.errors import require
+from ..core.errors import is_number, require
 
 
 @dataclass(frozen=True)
@@ -336,7 +336,7 @@ class Blade:
             require(getattr(self, name) > 0, name, getattr(self, name), f"{name} > 0 [m]")
         sharpest = math.degrees(math.atan(self.half_thickness / self.half_height))
         require(
-            sharpest < self.bevel_deg <= 90.0,
+            is_number(self.bevel_deg) and sharpest < self.bevel_deg <= 90.0,
             "bevel_deg",
             self.bevel_deg,
             f"{sharpest:.6g} < bevel_deg <= 90 [deg] (the bevel within the blade's height)",

@@ -262,8 +262,10 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     layer (a mesh-dependent skin: the top speed rose 16 % from dx = 2 to 1.5 mm), where THINC
     holds it within one to two cells (docs/theory.md)."""
     require(shape in DRUM_SHAPES, "shape", shape, f"one of {DRUM_SHAPES}")
+    require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
     require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
             "0 < aspect <= 1 [-] (1 for a circle)")
+    _sizes(dx, 12, diameter=diameter)  # a number before it is multiplied
     _sizes(dx, 12, diameter=diameter, minor_axis=aspect * diameter)
     require(length is None or (shape == "circle" and is_number(length) and 4 * dx <= length
                                and (diameter / dx + 4) ** 2 * length / dx < 2**31), "length", length,
@@ -482,6 +484,7 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     require(is_number(bottom_gap) and bottom_gap >= 0, "bottom_gap", bottom_gap, "bottom_gap >= 0 [m]")
     require(is_number(rake_deg) and -90 < rake_deg < 90, "rake_deg", rake_deg, "-90 < rake_deg < 90 [deg]")
     require(split in MIXER_SPLITS, "split", split, f"one of {MIXER_SPLITS}")
+    require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
     root = 0.25 * shaft  # the blades start inside the shaft, so rotor is one solid
     half_length = 0.5 * (R - tip_gap - root)
     plate = Blade((0.0, 0.0, 0.0), half_length, 0.5 * blade_height, 0.5 * blade_thickness, 0.0,
