@@ -32,7 +32,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 from common import emit, print_machine  # noqa: E402  (benchmarks/common.py)
-from flow import FLOW, box_scene, composed, drum_scene, params_of, precision, setup_jit  # noqa: E402
+from flow import FLOW, box_scene, composed, drum_scene, fusions, params_of, precision, setup_jit  # noqa: E402
 from transport import Timer  # noqa: E402
 
 from jaxgran.core import stencils  # noqa: E402
@@ -85,7 +85,7 @@ def compare(case: str, target_s: float, repeats: int) -> dict:
             for t in timers.values():
                 t.sample()
     out = {name: {"ms_per_step": 1e3 * t.figures()["s_per_step"],
-                  "fusions": t.compiled.as_text().count(", kind=k")} for name, t in timers.items()}
+                  "fusions": fusions(t)} for name, t in timers.items()}
     out["fused_over_written"] = out["fused"]["ms_per_step"] / out["written"]["ms_per_step"]
     out["steps"] = steps
     out["state_difference"] = largest_difference(timers["fused"].out, timers["written"].out)
