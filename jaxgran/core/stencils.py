@@ -46,8 +46,8 @@ WRITE_PADS = True
 ``lax.optimization_barrier``) before slicing it. Without it XLA's CPU backend fuses the
 padding's concatenate into every consumer of the slices, and those fused loops cost more than
 the copy: ``python benchmarks/padding.py`` times the flow step both ways (the written pads were
-1.07-1.45x faster on the 2D drum, 1.32x on a 3D box and 1.00-1.13x in the B4 mixer in two runs
-on an idle machine; docs/performance.md)."""
+1.07-1.45x faster on the 2D drum, 1.32x on a 3D box and 1.00-1.13x in the B4 mixer in three
+runs on an idle machine; docs/performance.md)."""
 
 
 def wall_mask(grid, axis: int, dtype) -> jnp.ndarray:

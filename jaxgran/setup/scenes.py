@@ -497,8 +497,7 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
             f"None or >= the top of the bed and blades + 2 dx = {max(fill_height, top) + 2 * dx:g} m")
     nz = math.ceil(height / dx - 1e-9)
     r = R + 2 * dx
-    require((2 * r / dx + 1) ** 2 * nz < 2**31, "dx", dx, "a grid under 2^31 cells")
-    grid = Grid.box([-r, -r, 0.0], [r, r, nz * dx], dx)
+    grid = Grid.box([-r, -r, 0.0], [r, r, nz * dx], dx)  # refuses 2^31 cells or more by dx
     axis = RigidMotion((0.0, 0.0, 0.0))
     far = 10.0 * (r + nz * dx)
     floor = MovingBody(Complement(Box((-far, -far, 0.0), (far, far, far))), axis, spin_with_rpm=False,
