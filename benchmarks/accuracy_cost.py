@@ -1,7 +1,7 @@
 """What accuracy costs in time: error against wall-clock time over the numerical knobs, with
 the Pareto front of each case marked (issue 13 item 1).
 
-    python benchmarks/accuracy_cost.py [--quick] [--cases a1 a2 c1] [--figures DIR] [--json-out FILE]
+    python benchmarks/accuracy_cost.py [--quick] [--cases a1 a2 c1 b1] [--figures DIR] [--json-out FILE]
 
 Cases and knobs (every combination is one point; ``--quick`` the smaller sets in brackets):
 
@@ -22,11 +22,23 @@ Cases and knobs (every combination is one point; ``--quick`` the smaller sets in
   ``drum40_mixing_extra.csv`` over 3 revolutions [1] at the DEM's dump times. The tracers' own
   sampling scatter is part of that error (a count's curve is one draw).
 
+- ``b1``: VALIDATION B1, the flow solver's drum40 as the prediction pipeline runs it
+  (``experiments/predict_drum.py``: the calibrated mu(I) of ``experiments/calibrated_params.json``,
+  fill 0.375, 15 rpm, wall friction 0.3), turned 1.5 revolutions from rest and measured over the
+  last half as the DEM README defines it (``experiments/b1_drum.py`` ``flow_measures``). Knobs:
+  dx 5 / 3.5 / 2.5 / 2 mm [5 / 3.5], the scaled stiffness E = 1e5 / 1e6 Pa (the step is 0.9 of
+  its elastic limit) [1e5], float32 / float64 [float32]. Error: the RMS difference of the mean
+  velocity against the DEM's 2.5 mm field over the DEM's RMS speed [-] (issue 11's measure);
+  the table adds the same difference against the sweep's finest point (2 mm, 1e6 Pa, float64;
+  in ``--quick`` the finest there is), the angle, layer, top speed, bed rotation ratio and the
+  M(t) RMSE of 2136 tracers in this flow's mean over the half revolution, 3 revolutions, against
+  the DEM (the pipeline's answer; its sampling floor is ~0.025, case C1), with its own Pareto
+  front (the one ``jaxgran.setup.presets`` is chosen from). The wall time is the flow run's
+  alone.
+
 Wall time: the run compiled first (``jax.jit`` of ``jaxgran.simulate_pure``, or of the tracer run),
-then the best of two calls. B1 (the flow solver's drum: dx, E, float32 / float64 against the DEM)
-is not swept here: its error-and-cost table is ``experiments/b1_convergence.py``'s (each point is
-minutes of flow), and the flow solver's cost per simulated second against the DEM is
-``benchmarks/vs_dem.py``'s.
+then the best of two calls (B1: one call, each point being a minute or more of flow). The flow
+solver's cost per simulated second against the DEM is ``benchmarks/vs_dem.py``'s.
 
 A point is on the Pareto front when no other point of its case is both faster and at least as
 accurate. Figures: DIR/accuracy_cost_<case>.png (default DIR: docs/img; ``--quick``:
@@ -47,12 +59,14 @@ sys.path.insert(0, str(ROOT / "experiments"))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
+from b1_drum import dem_velocity_error, flow_measures  # noqa: E402
 from common import dem_csv, dem_fill  # noqa: E402  (experiments/common.py; switches on x64)
-from predict_drum import CALIBRATION, TRACER_DT, frozen  # noqa: E402
+from predict_drum import CALIBRATION, TRACER_DT, frozen, mixing_curve  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
 from jaxgran.analysis.tracers import binned_mixing_index  # noqa: E402
 from jaxgran.core.scheme import LIMITERS  # noqa: E402
+from jaxgran.mechanics.lagrangian import stable_dt  # noqa: E402
 from jaxgran.setup.initial import gaussian_pulse  # noqa: E402
 from jaxgran.transport import tracer_mixing as tm  # noqa: E402
 
@@ -146,18 +160,72 @@ def case_c1(quick: bool) -> tuple[list[dict], dict]:
     return rows, {"frozen_flow_s": flow_s, "pipeline_tracer_dt_s": TRACER_DT, "revs": revs}
 
 
-def pareto(rows: list[dict]) -> None:
-    """Mark ``on_front``: no other row is faster and at least as accurate (errors within 0.1 %
-    of each other count as equal, so float64 does not join the front by round-off alone)."""
+B1_DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
+
+
+def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem) -> tuple[dict, tuple]:
+    """One B1 setting: its row and (its mean velocity on the DEM's cells, where it counts)."""
+    params = jg.Params(**cal["params"]).replace(rpm=60.0 / period, fill=dem_fill("drum40"), E=E)
+    dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
+    scene = jg.scenes.drum(diameter=DRUM_DIAMETER, dx=dx, effects=("mechanics", "convection"), dt=dt,
+                           precision=prec, material=cal["numerical"]["material"])
+    fn = jax.jit(lambda p: jg.simulate_pure(scene, p, 1.5 * period, period / 80))
+    clock = time.perf_counter()
+    compiled = fn.lower(params).compile()
+    compile_s = time.perf_counter() - clock
+    clock = time.perf_counter()
+    traj = jax.block_until_ready(compiled(params))
+    wall = time.perf_counter() - clock
+    fm = flow_measures(scene, traj, period)
+    err, (_, _, ours, _, ok) = dem_velocity_error(scene.grid, fm["vel"], fm["evf"], fm["nodal_m"])
+    flow = tm.frozen_flow(traj, 0.5 * period, radius=0.5 * DRUM_DIAMETER)
+    t, M = mixing_curve(flow, period, params, float(params.d_p), 0.01, BIN, 3.0)
+    t_dem, m_ref = m_dem
+    row = {"dx_m": dx, "E_Pa": E, "precision": prec, "wall_s": wall, "compile_s": compile_s,
+           "steps": int(round(1.5 * period / dt)), "error": err["rms_m_s"] / err["dem_rms_speed_m_s"],
+           "angle_deg": fm["angle_deg"], "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
+           "bed_rotation_ratio": fm["bed_rotation_ratio"],
+           "M_rmse": float(np.sqrt(np.mean((np.interp(t_dem, t, M) - m_ref) ** 2))),
+           "label": f"dx {dx * 1e3:g} mm, E {E:.0e}, {prec[-2:]}"}
+    print(f"  b1 {row['label']}: {wall:.1f} s, error {row['error']:.3f}", flush=True)
+    return row, (ours, ok)
+
+
+def case_b1(quick: bool) -> tuple[list[dict], dict]:
+    cal = json.loads(CALIBRATION.read_text())
+    period = 60.0 / 15.0
+    dem = dem_csv("drum40/drum40_mixing_extra.csv")
+    keep = np.asarray(dem["revolutions"]) <= 3 + 1e-9
+    m_dem = np.asarray(dem["revolutions"])[keep] * period, np.asarray(dem["M_aroundP_5mm"])[keep]
+    points = [b1_point(cal, dx, E, prec, period, m_dem)
+              for E in ((1e5,) if quick else (1e5, 1e6))
+              for prec in (("float32",) if quick else PRECISIONS)
+              for dx in ((5e-3, 3.5e-3) if quick else (5e-3, 3.5e-3, 2.5e-3, 2e-3))]
+    rows = [row for row, _ in points]
+    finest = max(range(len(rows)), key=lambda i: (-rows[i]["dx_m"], rows[i]["E_Pa"], rows[i]["precision"]))
+    ours_ref, ok_ref = points[finest][1]
+    for row, (ours, ok) in points:
+        both = ok & ok_ref
+        diff = np.sqrt(np.mean(np.sum((ours[both] - ours_ref[both]) ** 2, -1)))
+        row["error_vs_finest"] = float(diff / np.sqrt(np.mean(np.sum(ours_ref[both] ** 2, -1))))
+    return rows, {"finest": rows[finest]["label"], "simulated_s": 1.5 * period, "dem": B1_DEM}
+
+
+def pareto(rows: list[dict], error: str = "error", flag: str = "on_front") -> None:
+    """Mark ``flag``: no other row is faster and at least as accurate in ``error`` (errors
+    within 0.1 % of each other count as equal, so float64 does not join the front by round-off
+    alone)."""
     best = np.inf
-    for r in sorted(rows, key=lambda r: (r["wall_s"], r["error"])):
-        r["on_front"] = r["error"] < best * (1.0 - 1e-3)
-        best = min(best, r["error"])
+    for r in sorted(rows, key=lambda r: (r["wall_s"], r[error])):
+        r[flag] = r[error] < best * (1.0 - 1e-3)
+        best = min(best, r[error])
 
 
-ERRORS = {"a1": "relative L2 error [-]", "a2": "L1 error [m^2]", "c1": "RMSE of M(t) against the DEM [-]"}
+ERRORS = {"a1": "relative L2 error [-]", "a2": "L1 error [m^2]", "c1": "RMSE of M(t) against the DEM [-]",
+          "b1": "RMS velocity difference / DEM RMS speed [-]"}
 TITLES = {"a1": "A1 2D pulse: error against cost", "a2": "A2 Zalesak disk, one turn",
-          "c1": "C1 drum40 mixing, tracers on the frozen flow"}
+          "c1": "C1 drum40 mixing, tracers on the frozen flow",
+          "b1": "B1 drum40, flow solver (calibrated mu(I)), 1.5 rev"}
 
 
 def figure(path: Path, case: str, rows: list[dict]) -> None:
@@ -166,18 +234,22 @@ def figure(path: Path, case: str, rows: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    t = np.array([r["wall_s"] for r in rows])
-    e = np.array([r["error"] for r in rows])
-    ax.loglog(t, e, "o", color="0.6", ms=4, label="settings")
-    front = sorted((r for r in rows if r["on_front"]), key=lambda r: r["wall_s"])
-    ax.loglog([r["wall_s"] for r in front], [r["error"] for r in front], "-o", color="C3", ms=5,
-              label="Pareto front")
-    for r in front:
-        ax.annotate(r["label"], (r["wall_s"], r["error"]), fontsize=6, xytext=(3, 3),
-                    textcoords="offset points")
-    ax.set(xlabel="wall-clock time of the run [s] (this 2-core CPU)", ylabel=ERRORS[case], title=TITLES[case])
-    ax.legend(fontsize=8)
+    panels = [("error", "on_front", ERRORS[case])]
+    if case == "b1":
+        panels.append(("M_rmse", "on_front_M", "RMSE of M(t) against the DEM, 2136 tracers [-]"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.6), squeeze=False)
+    for ax, (error, flag, label) in zip(axes[0], panels):
+        t = np.array([r["wall_s"] for r in rows])
+        e = np.array([r[error] for r in rows])
+        ax.loglog(t, e, "o", color="0.6", ms=4, label="settings")
+        front = sorted((r for r in rows if r[flag]), key=lambda r: r["wall_s"])
+        ax.loglog([r["wall_s"] for r in front], [r[error] for r in front], "-o", color="C3", ms=5,
+                  label="Pareto front")
+        for r in front:
+            ax.annotate(r["label"], (r["wall_s"], r[error]), fontsize=6, xytext=(3, 3),
+                        textcoords="offset points")
+        ax.set(xlabel="wall-clock time of the run [s] (this 2-core CPU)", ylabel=label, title=TITLES[case])
+        ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
@@ -186,6 +258,17 @@ def figure(path: Path, case: str, rows: list[dict]) -> None:
 
 def table(case: str, rows: list[dict]) -> None:
     print(f"\n{TITLES[case]} ({ERRORS[case]}); * = on the Pareto front")
+    if case == "b1":
+        print("| setting | wall [s] | error vs DEM | vs finest | angle [deg] | layer [mm] | top speed [m/s] "
+              "| bed ratio | M(t) RMSE | front (error) | front (M) |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in sorted(rows, key=lambda r: r["wall_s"]):
+            print(f"| {r['label']} | {r['wall_s']:.3g} | {r['error']:.3f} | {r['error_vs_finest']:.3f} "
+                  f"| {r['angle_deg']:.1f} | {r['layer_m'] * 1e3:.1f} | {r['u_top_m_s']:.3f} "
+                  f"| {r['bed_rotation_ratio']:.2f} | {r['M_rmse']:.3f} | {'*' if r['on_front'] else ''} "
+                  f"| {'*' if r['on_front_M'] else ''} |")
+        print("| DEM drum40 | 568 (its README) | 0 | - | 29.0 | 9.9 | 0.185 | 0.97 | 0 | | |")
+        return
     print("| setting | wall [s] | error | front |")
     print("|---|---|---|---|")
     for r in sorted(rows, key=lambda r: r["wall_s"]):
@@ -195,7 +278,7 @@ def table(case: str, rows: list[dict]) -> None:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the smaller knob sets (under 5 minutes)")
-    ap.add_argument("--cases", nargs="+", default=["a1", "a2", "c1"], choices=["a1", "a2", "c1"])
+    ap.add_argument("--cases", nargs="+", default=["a1", "a2", "c1", "b1"], choices=["a1", "a2", "c1", "b1"])
     ap.add_argument("--figures", default=None,
                     help="figure folder (default docs/img; --quick: benchmarks/out)")
     ap.add_argument("--json-out", default=None)
@@ -205,11 +288,13 @@ def main(argv=None) -> dict:
     out: dict = {"quick": a.quick, "load_average": load[0], "cases": {}}
     for case in a.cases:
         clock = time.perf_counter()
-        if case == "c1":
-            rows, extra = case_c1(a.quick)
+        if case in ("c1", "b1"):
+            rows, extra = (case_c1 if case == "c1" else case_b1)(a.quick)
         else:
             rows, extra = (case_a1 if case == "a1" else case_a2)(a.quick), {}
         pareto(rows)
+        if case == "b1":
+            pareto(rows, "M_rmse", "on_front_M")
         table(case, rows)
         figure(figdir / f"accuracy_cost_{case}.png", case, rows)
         out["cases"][case] = {"rows": rows, **extra, "case_wall_s": time.perf_counter() - clock}

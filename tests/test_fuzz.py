@@ -102,6 +102,7 @@ PLAUSIBLE = {  # arguments near the working range (some still out of it); any va
         "length": st.one_of(st.none(), st.floats(1e-3, 0.5)),
         "safety": st.floats(-0.5, 2.0),
         "hourglass": st.floats(-0.1, 2.0),
+        "preset": st.sampled_from(("fast", "balanced", "accurate", "fsat")),
     },
     "bladed_mixer": {
         "diameter": st.floats(0.01, 0.5),

@@ -42,7 +42,7 @@ from ..core.errors import JaxgranError, ParameterError, UnknownKeyError, did_you
 from ..core.params import Params
 from ..core.scheme import LIMITERS, SPLITTINGS
 from ..core.timeplan import plan
-from . import scenes
+from . import presets, scenes
 
 TABLES = ("scene", "params", "run", "scheme")
 
@@ -116,6 +116,8 @@ FACTORY_KEYS = {
                                 "(1 - c_s) phi_l (and mu_s, mu_2)"),
         "length": Key("float", "m", "a 3D circular drum of this length between end walls of friction "
                       "mu_end (a whole number of dx); omit for quasi-2D"),
+        "preset": Key("str", "-", '"fast", "balanced" or "accurate": sets dx (a multiple of params.d_p), '
+                      "precision and params.E (omit dx, precision and params.E beside it)"),
     },
     "column_collapse": {
         "width": Key("float", "m", "column width"),
@@ -433,6 +435,9 @@ def load_scene_file(path, overrides: Mapping | Iterable[str] | None = None):
         params = Params(**params_kw)
     except ParameterError as e:
         raise _prefixed("params", params_kw, e) from None
+    name = doc.get("scene", {}).get("preset")  # a preset's stiffness E, unless the file sets one
+    if isinstance(name, str) and name in presets.PRESETS and "E" not in params_kw:
+        params = presets.PRESETS[name].params(params)  # (a wrong name: the factory refuses it)
     scene = _scene(doc, origins, where, params)
     return scene, params, _run(doc, scene, origins, where)
 

@@ -21,6 +21,7 @@ from ..geometry.rigid import MovingBody, RigidMotion
 from ..geometry.shapes import Blade, Box, Circle, Complement, Ellipse, Intersection, RoundedBox, Union
 from ..mechanics.granular import GranularMechanics
 from ..mechanics.lagrangian import stable_dt
+from . import presets
 from .initial import DrumBed, GaussianPulse, Region, ShapedBed, SlottedDisk, Split, Uniform
 from .prescribed import RollingDrum, SimpleShear, SolidRotation, Still
 
@@ -206,6 +207,22 @@ def _flow_dt(dx: float, safety: float, params=None) -> float:
     return 0.9 * float(stable_dt(float(p.E), float(p.nu), float(p.rho), dx, safety))
 
 
+def _preset_settings(name, dx, precision, params, diameter):
+    """(dx [m], precision, params with the preset's E) of preset ``name`` for a drum of
+    ``diameter`` [m]; refuses dx or precision given beside it, params of another E, and a
+    drum the preset's dx leaves under 12 cells across."""
+    chosen = presets.preset(name)
+    require(dx is None and precision is None, "preset", name,
+            "dx and precision left unset beside a preset (it sets them), or no preset")
+    chosen.check(params)
+    params = chosen.params(params)
+    dx = chosen.dx(params)
+    require(not is_number(diameter) or diameter >= 12 * dx, "preset", name,
+            f"a drum of at least 12 cells of the preset's dx = {chosen.dx_per_d_p:g} d_p = {dx:g} m "
+            f"(diameter >= {12 * dx:g} m), or a finer preset or dx")
+    return dx, chosen.precision, params
+
+
 DRUM_SHAPES = ("circle", "ellipse", "square")
 
 
@@ -222,11 +239,12 @@ def drum_interior(shape: str, diameter: float, aspect: float = 1.0):
     return Box((-half, -aspect * half), (half, aspect * half)), half * (1.0 + aspect**2) ** 0.5
 
 
-def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convection", "diffusion"),
+def drum(diameter: float = 0.07, dx: float | None = None, effects=("mechanics", "convection", "diffusion"),
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
          safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
-         precision: str = "float32", params=None, shape: str = "circle", aspect: float = 1.0,
-         seed: int = 0, mixture_friction: bool = False, length: float | None = None) -> Scene:
+         precision: str | None = None, params=None, shape: str = "circle", aspect: float = 1.0,
+         seed: int = 0, mixture_friction: bool = False, length: float | None = None,
+         preset: str | None = None) -> Scene:
     """Rotating drum with the flow solver, quasi-2D (3D with ``length``): the bed (``params.fill``)
     starts at rest with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
     friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
@@ -260,7 +278,17 @@ def drum(diameter: float = 0.07, dx: float = 2e-3, effects=("mechanics", "convec
     off the wall and stops it from rolling); superbee alone still holds the rolling drum's
     surface as a steady front three cells wide, whose partly filled cells drag the flowing
     layer (a mesh-dependent skin: the top speed rose 16 % from dx = 2 to 1.5 mm), where THINC
-    holds it within one to two cells (docs/theory.md)."""
+    holds it within one to two cells (docs/theory.md).
+
+    ``dx`` [m] (default 2e-3) and ``precision`` (default ``"float32"``) are set by ``preset``
+    instead when one is named (:mod:`jaxgran.setup.presets`: ``"fast"``, ``"balanced"``,
+    ``"accurate"``, points of B1's measured error-against-cost front): dx = the preset's
+    multiple of ``params.d_p``, its precision, and the step of its stiffness E; ``params``, if
+    given, must have that E (``Preset.params(p)`` sets it), and the run must use it."""
+    if preset is not None:
+        dx, precision, params = _preset_settings(preset, dx, precision, params, diameter)
+    dx = 2e-3 if dx is None else dx
+    precision = "float32" if precision is None else precision
     require(shape in DRUM_SHAPES, "shape", shape, f"one of {DRUM_SHAPES}")
     require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
     require(is_number(aspect) and 0 < aspect <= 1 and (shape != "circle" or aspect == 1), "aspect", aspect,
