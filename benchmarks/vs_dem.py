@@ -1,7 +1,7 @@
 """jaxgran against LIGGGHTS on drum40, in one run: wall seconds per simulated second of each,
 their ratio, and how close each jaxgran mode gets to the DEM's mixing curve (issue 13 item 4).
 
-    python benchmarks/vs_dem.py [--quick] [--json-out FILE]
+    python benchmarks/vs_dem.py [--quick] [--presets fast balanced accurate] [--json-out FILE]
 
 1. The DEM: ``shared/dem/drum40``'s own input (``in.drum`` with the variables of its
    ``params.sh``) run by ``liggghts`` (serial, one core, as the reference was made) in a
@@ -26,6 +26,8 @@ their ratio, and how close each jaxgran mode gets to the DEM's mixing curve (iss
    ``drum40_mixing_extra.csv`` over the revolutions followed: RMSE at the DEM's dump times.
    Also the flow step's cost at dx = 1.3 mm, the mesh that the rule dx = d_p gives 1.3 mm
    grains (timed over ``FINE_T`` s from rest after compiling; skipped with ``--quick``).
+   ``--presets``: item 2 again (both tracer modes, no 1.3 mm mesh) on the drum of each named
+   preset (``jaxgran.setup.presets``: its dx per d_p, precision and E), each with its speed-up.
 3. Time to the drum40 answer (settling or spin-up, then 3 revolutions of mixing): the DEM's
    16.5 s of simulated time at the rates measured here (settling at its own rate); jaxgran's
    spin-up (compilation included) plus 3 revolutions at the measured cost per revolution.
@@ -57,6 +59,7 @@ from common import dem_fill  # noqa: E402  (experiments/common.py: the experimen
 from predict_drum import CALIBRATION, E, flow_scene  # noqa: E402
 
 import jaxgran as jg  # noqa: E402
+from jaxgran.setup import presets  # noqa: E402
 
 DEM_DIR = ROOT.parent / "shared" / "dem" / "drum40"
 DEM_SETTLE_S = 0.4  # settling as the reference [s]
@@ -126,15 +129,23 @@ def rmse_against_dem(t, M, revs: int) -> float | None:
     return float(np.sqrt(np.mean((ours - dem["M_aroundP_5mm"][keep]) ** 2)))
 
 
-def jaxgran_side(revs: int, fine: bool) -> dict:
+def jaxgran_side(revs: int, fine: bool, preset: str | None = None) -> dict:
     """Both tracer modes on the calibrated drum, and the 1.3 mm mesh's flow cost if ``fine``
-    (module docstring, item 2)."""
+    (module docstring, item 2); with ``preset``, the drum of that preset (dx, precision, E)
+    instead of the pipeline's settings."""
     cal = json.loads(CALIBRATION.read_text())
     params = jg.Params(**cal["params"]).replace(rpm=15.0, fill=dem_fill("drum40"), E=E)
-    scene, dx = flow_scene(DIAMETER, params, cal["numerical"])
+    if preset is None:
+        scene, dx = flow_scene(DIAMETER, params, cal["numerical"])
+    else:
+        params = presets.preset(preset).params(params)
+        scene = jg.scenes.drum(diameter=DIAMETER, effects=("mechanics", "convection"), params=params,
+                               material=cal["numerical"]["material"], preset=preset)
+        dx = scene.grid.dx
     res = frozen_and_unsteady(scene, params, revs)
     flow_rev, tracer_rev = res["flow_s_per_rev"], res["tracer_s_per_rev"]
-    out = {"dx_m": dx, "revs": revs, "spin_s": res["spin_s"], "flow_s_per_rev": flow_rev,
+    out = {"dx_m": dx, "precision": scene.precision, "revs": revs, "spin_s": res["spin_s"],
+           "flow_s_per_rev": flow_rev,
            "tracer_s_per_rev": tracer_rev,
            "two_way_s_per_sim_s": (flow_rev + tracer_rev["unsteady"]) / PERIOD,
            "frozen_s_per_sim_s": tracer_rev["frozen"] / PERIOD,
@@ -156,6 +167,8 @@ def jaxgran_side(revs: int, fine: bool) -> dict:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short DEM run, 1 revolution, no 1.3 mm cases")
+    ap.add_argument("--presets", nargs="*", default=[], choices=list(presets.PRESETS),
+                    help="also race the drum of each of these presets (jaxgran.setup.presets)")
     ap.add_argument("--json-out", default=None)
     a = ap.parse_args(argv)
     load = bench_common.print_machine(a.quick)
@@ -178,6 +191,14 @@ def main(argv=None) -> dict:
           f"simulated s; two-way (flow + tracers) {ours['two_way_s_per_sim_s']:.2f}, frozen tracers "
           f"{ours['frozen_s_per_sim_s']:.3f}; M RMSE against the DEM over {ours['revs']} rev: two-way "
           f"{ours['M_rmse']['unsteady']:.3f}, frozen {ours['M_rmse']['frozen']:.3f}")
+    figures["presets"] = {}
+    for name in a.presets:
+        row = jaxgran_side(1 if a.quick else REVS, fine=False, preset=name)
+        figures["presets"][name] = row
+        print(f"jaxgran preset {name!r} (dx {row['dx_m'] * 1e3:g} mm, {row['precision']}): flow solver "
+              f"{row['flow_s_per_rev'] / PERIOD:.1f} s per simulated s; two-way "
+              f"{row['two_way_s_per_sim_s']:.2f}, frozen {row['frozen_s_per_sim_s']:.3f}; M RMSE two-way "
+              f"{row['M_rmse']['unsteady']:.3f}, frozen {row['M_rmse']['frozen']:.3f}", flush=True)
     if "fine_mesh" in ours:
         print(f"jaxgran flow solver at dx = 1.3 mm ({ours['fine_mesh']['cells']} cells): "
               f"{ours['fine_mesh']['flow_s_per_sim_s']:.1f} s per simulated s")
@@ -191,6 +212,13 @@ def main(argv=None) -> dict:
               f"(target 10x), frozen {ratios['frozen']:.0f}x (target 300x); to drum40's answer "
               f"({answer:.0f} s for the DEM): two-way {to_answer['two_way']:.1f}x, frozen "
               f"{to_answer['frozen']:.1f}x")
+        for name, row in figures["presets"].items():
+            row["speedup_per_sim_s"] = {"two_way": dem / row["two_way_s_per_sim_s"],
+                                        "frozen": dem / row["frozen_s_per_sim_s"]}
+            row["speedup_to_answer"] = {k: answer / v for k, v in row["drum40_answer_s"].items()}
+            print(f"  preset {name!r}: two-way {row['speedup_per_sim_s']['two_way']:.1f}x, frozen "
+                  f"{row['speedup_per_sim_s']['frozen']:.0f}x per simulated second; to the answer "
+                  f"{row['speedup_to_answer']['two_way']:.1f}x / {row['speedup_to_answer']['frozen']:.1f}x")
         if "1.3mm" in figures["dem"]:
             fine = figures["dem"]["1.3mm"]["rotate_s_per_sim_s"]
             figures["dem_1.3mm_over_2mm"] = fine / dem

@@ -9,6 +9,11 @@ from jaxgran.mechanics.lagrangian import stable_dt
 from jaxgran.setup import presets
 
 
+def _flow_dt(E, params, dx):
+    """The flow scenes' default step [s]: 0.9 of the elastic limit at safety 0.5."""
+    return 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
+
+
 @pytest.mark.parametrize("name", list(presets.PRESETS))
 def test_a_preset_sets_dx_precision_and_the_step_of_its_stiffness(name):
     chosen = presets.preset(name)
@@ -16,11 +21,11 @@ def test_a_preset_sets_dx_precision_and_the_step_of_its_stiffness(name):
     scene = jg.scenes.drum(diameter=0.1, preset=name, params=chosen.params(params))
     assert scene.grid.dx == pytest.approx(chosen.dx_per_d_p * 1.5e-3)
     assert scene.precision == chosen.precision
-    assert scene.dt == pytest.approx(0.9 * float(stable_dt(chosen.E, params.nu, params.rho, scene.grid.dx, 0.5)))
+    assert scene.dt == pytest.approx(_flow_dt(chosen.E, params, scene.grid.dx))
     # without params: the default Params' d_p, at the preset's stiffness
     bare = jg.scenes.drum(diameter=0.1, preset=name)
     assert bare.grid.dx == pytest.approx(chosen.dx_per_d_p * jg.Params().d_p)
-    assert bare.dt == pytest.approx(0.9 * float(stable_dt(chosen.E, 0.3, jg.Params().rho, bare.grid.dx, 0.5)))
+    assert bare.dt == pytest.approx(_flow_dt(chosen.E, jg.Params(), bare.grid.dx))
 
 
 def test_presets_are_ordered_by_cost():
@@ -71,7 +76,7 @@ def test_scene_file_preset_sets_params_E_unless_the_file_does(tmp_path):
     chosen = presets.preset("balanced")
     scene, params, _ = sf.load_scene_file(_drum_file(tmp_path, "dx", "precision", "dt", "E"))
     assert float(params.E) == chosen.E and scene.grid.dx == pytest.approx(chosen.dx(params))
-    assert scene.dt == pytest.approx(0.9 * float(stable_dt(chosen.E, params.nu, params.rho, scene.grid.dx, 0.5)))
+    assert scene.dt == pytest.approx(_flow_dt(chosen.E, params, scene.grid.dx))
     # the file's own E of another value is refused (the preset's step follows its E)
     with pytest.raises(jg.ParameterError, match="scene.params|params"):
         sf.load_scene_file(_drum_file(tmp_path, "dx", "precision", "dt"), ["params.E=3e5"])
