@@ -1,7 +1,7 @@
 """What accuracy costs in time: error against wall-clock time over the numerical knobs, with
 the Pareto front of each case marked (issue 13 item 1).
 
-    python benchmarks/accuracy_cost.py [--quick] [--cases a1 a2 c1 b1] [--figures DIR] [--json-out FILE]
+    python benchmarks/accuracy_cost.py [--quick] [--cases a1 a2 c1 c4 b1] [--figures DIR] [--json-out FILE]
 
 Cases and knobs (every combination is one point; ``--quick`` the smaller sets in brackets):
 
@@ -22,6 +22,13 @@ Cases and knobs (every combination is one point; ``--quick`` the smaller sets in
   ``drum40_mixing_extra.csv`` over 3 revolutions [1] at the DEM's dump times. The tracers' own
   sampling scatter is part of that error (a count's curve is one draw).
 
+- ``c4``: VALIDATION C4's operator splitting: the prescribed rolling drum (``jaxgran.scenes.prescribed_drum``,
+  D = 0.07 m, fill 0.4, 15 rpm, dx = 2 mm) with diffusion, percolation and convection (chi 0.1,
+  l_seg 1 mm, d_p 2 mm) from a random bidisperse bed (seed 0), 2 revolutions. Knobs: splitting
+  Lie / Strang, the driver step 0.08 / 0.04 / 0.02 / 0.01 s [0.04 / 0.02] (each operator
+  sub-steps to its own limit inside it), float32 / float64 [float32]. Error: the RMS difference
+  of the segregation index I(t) over the saves (every 0.08 s) against the Strang, 0.0025 s,
+  float64 run [-].
 - ``b1``: VALIDATION B1, the flow solver's drum40 as the prediction pipeline runs it
   (``experiments/predict_drum.py``: the calibrated mu(I) of ``experiments/calibrated_params.json``,
   fill 0.375, 15 rpm, wall friction 0.3), turned 1.5 revolutions from rest and measured over the
@@ -160,6 +167,36 @@ def case_c1(quick: bool) -> tuple[list[dict], dict]:
     return rows, {"frozen_flow_s": flow_s, "pipeline_tracer_dt_s": TRACER_DT, "revs": revs}
 
 
+C4_SAVE, C4_T = 0.08, 8.0  # [s]
+
+
+def c4_scene(splitting: str, dt: float, prec: str):
+    """C4's drum with ``splitting`` at the driver step ``dt`` [s] in ``prec``."""
+    return jg.scenes.prescribed_drum(diameter=DRUM_DIAMETER, dx=2e-3, split="random", dt=dt, precision=prec,
+                                     effects=("diffusion", "percolation", "convection"),
+                                     scheme=jg.Scheme(splitting=splitting, max_substeps=256))
+
+
+def case_c4(quick: bool) -> tuple[list[dict], dict]:
+    params = jg.Params(rpm=15.0, fill=0.4, repose=29.0, layer_depth=9.5e-3, d_p=2e-3, chi=0.1, l_seg=1e-3)
+
+    def index(scene):
+        wall, traj = run_scene(scene, params, C4_T, C4_SAVE)
+        return wall, np.asarray(jg.metrics.segregation_index(traj), np.float64)
+
+    ref_wall, ref = index(c4_scene("strang", 0.0025, "float64"))
+    rows = []
+    for splitting in ("lie", "strang"):
+        for dt in (0.04, 0.02) if quick else (0.08, 0.04, 0.02, 0.01):
+            for prec in ("float32",) if quick else PRECISIONS:
+                wall, seg = index(c4_scene(splitting, dt, prec))
+                rows.append({"splitting": splitting, "dt_s": dt, "precision": prec, "wall_s": wall,
+                             "error": float(np.sqrt(np.mean((seg - ref) ** 2))), "I_end": float(seg[-1]),
+                             "label": f"{splitting}, dt {dt:g} s, {prec[-2:]}"})
+    return rows, {"reference": "strang, dt 0.0025 s, float64", "reference_wall_s": ref_wall,
+                  "reference_I_end": float(ref[-1])}
+
+
 B1_DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
 
 
@@ -222,9 +259,11 @@ def pareto(rows: list[dict], error: str = "error", flag: str = "on_front") -> No
 
 
 ERRORS = {"a1": "relative L2 error [-]", "a2": "L1 error [m^2]", "c1": "RMSE of M(t) against the DEM [-]",
+          "c4": "RMS difference of I(t) from Strang at 0.0025 s [-]",
           "b1": "RMS velocity difference / DEM RMS speed [-]"}
 TITLES = {"a1": "A1 2D pulse: error against cost", "a2": "A2 Zalesak disk, one turn",
           "c1": "C1 drum40 mixing, tracers on the frozen flow",
+          "c4": "C4 splitting: percolation + diffusion + convection, prescribed drum",
           "b1": "B1 drum40, flow solver (calibrated mu(I)), 1.5 rev"}
 
 
@@ -275,10 +314,18 @@ def table(case: str, rows: list[dict]) -> None:
         print(f"| {r['label']} | {r['wall_s']:.3g} | {r['error']:.3g} | {'*' if r['on_front'] else ''} |")
 
 
+def _without_extra(case):
+    return lambda quick: (case(quick), {})
+
+
+CASES = {"a1": _without_extra(case_a1), "a2": _without_extra(case_a2), "c1": case_c1, "c4": case_c4,
+         "b1": case_b1}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the smaller knob sets (under 5 minutes)")
-    ap.add_argument("--cases", nargs="+", default=["a1", "a2", "c1", "b1"], choices=["a1", "a2", "c1", "b1"])
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--figures", default=None,
                     help="figure folder (default docs/img; --quick: benchmarks/out)")
     ap.add_argument("--json-out", default=None)
@@ -288,10 +335,7 @@ def main(argv=None) -> dict:
     out: dict = {"quick": a.quick, "load_average": load[0], "cases": {}}
     for case in a.cases:
         clock = time.perf_counter()
-        if case in ("c1", "b1"):
-            rows, extra = (case_c1 if case == "c1" else case_b1)(a.quick)
-        else:
-            rows, extra = (case_a1 if case == "a1" else case_a2)(a.quick), {}
+        rows, extra = CASES[case](a.quick)
         pareto(rows)
         if case == "b1":
             pareto(rows, "M_rmse", "on_front_M")
