@@ -532,6 +532,23 @@ def test_jaumann_rotation_is_objective():
     )
 
 
+def test_plane_strain_rate_spin_and_jaumann_written_out_equal_the_tensor_forms():
+    """The plane-strain closed forms against the 3 x 3 matrix algebra, on random batches."""
+    rng = np.random.default_rng(12)
+    L = rng.normal(size=(50, 2, 2))
+    stress = rng.normal(size=(50, 4)) * 1e4
+    rate, spin = mat.rate_and_spin(jnp.asarray(L))
+    L3 = np.zeros((50, 3, 3))
+    L3[:, :2, :2] = L
+    D3, W3 = 0.5 * (L3 + L3.transpose(0, 2, 1)), 0.5 * (L3 - L3.transpose(0, 2, 1))
+    np.testing.assert_allclose(rate, D3[:, [0, 1, 2, 0], [0, 1, 2, 1]], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(spin, W3[:, :2, :2], rtol=0, atol=1e-15)
+    s3 = np.stack([_np_tensor(s) for s in stress])
+    want = s3 + 1e-3 * (W3 @ s3 - s3 @ W3)
+    got = mat.jaumann_rotation(jnp.asarray(stress), spin, 1e-3)
+    np.testing.assert_allclose(got, want[:, [0, 1, 2, 0], [0, 1, 2, 1]], rtol=1e-14, atol=1e-10)
+
+
 def test_stress_update_and_per_cell_parameters():
     """Per-cell phi over a (2, 3) grid of cells; a cell equals rotation + trial + return by hand."""
     s0 = np.array([-1e4, -2e4, -1.5e4, 3e3])

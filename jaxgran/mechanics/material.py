@@ -136,8 +136,15 @@ def _to_3x3(a):
 
 def rate_and_spin(vel_grad):
     """Strain rate (stored form, zz = 0 in plane strain) [1/s] and spin W = (L - L^T)/2 [1/s] of
-    the velocity gradient L_ij = d v_i / d x_j, shape (..., d, d) with d = 2 or 3."""
+    the velocity gradient L_ij = d v_i / d x_j, shape (..., d, d) with d = 2 or 3. In plane
+    strain the components are written out (no 3 x 3 tensors: the flow step compiles to fewer,
+    cheaper kernels)."""
     d = vel_grad.shape[-1]
+    if d == 2:
+        lxx, lxy, lyx, lyy = (vel_grad[..., i, j] for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
+        zero, w = jnp.zeros_like(lxx), 0.5 * (lxy - lyx)
+        spin = jnp.stack([jnp.stack([zero, w], -1), jnp.stack([-w, zero], -1)], -2)
+        return jnp.stack([lxx, lyy, zero, 0.5 * (lxy + lyx)], -1), spin
     full = _to_3x3(vel_grad)
     rate = _from_tensor(0.5 * (full + jnp.swapaxes(full, -1, -2)), 4 if d == 2 else 6)
     return rate, 0.5 * (vel_grad - jnp.swapaxes(vel_grad, -1, -2))
@@ -145,10 +152,18 @@ def rate_and_spin(vel_grad):
 
 def jaumann_rotation(stress, spin, dt):
     """Objective (Jaumann) correction sigma + dt (W sigma - sigma W); W (..., 2, 2) in plane
-    strain or (..., 3, 3) in 3D [1/s], dt [s]."""
+    strain or (..., 3, 3) in 3D [1/s], antisymmetric (its antisymmetric part is used in plane
+    strain, written out there: with w = W_xy, (W s - s W) = (2 w s_xy, -2 w s_xy, 0,
+    w (s_yy - s_xx))), dt [s]."""
     n, d = n_components(stress), spin.shape[-1]
     if d != (2 if n == 4 else 3):
         raise ValueError(f"spin must be (..., {2 if n == 4 else 3}, same) for {n} stress components")
+    if n == 4:
+        w = 0.5 * (spin[..., 0, 1] - spin[..., 1, 0])
+        sxx, syy, sxy = stress[..., 0], stress[..., 1], stress[..., 3]
+        two = 2.0 * w * sxy
+        rot = jnp.stack([two, -two, jnp.zeros_like(two), w * (syy - sxx)], -1)
+        return stress + jnp.asarray(dt)[..., None] * rot
     w = _to_3x3(spin)
     s = _to_tensor(stress)
     return stress + jnp.asarray(dt)[..., None] * _from_tensor(w @ s - s @ w, n)
