@@ -34,12 +34,15 @@ Cases and knobs (every combination is one point; ``--quick`` the smaller sets in
   fill 0.375, 15 rpm, wall friction 0.3), turned 1.5 revolutions from rest and measured over the
   last half as the DEM README defines it (``experiments/b1_drum.py`` ``flow_measures``). Knobs:
   dx 5 / 3.5 / 2.5 / 2 mm [5 / 3.5], the scaled stiffness E = 1e5 / 1e6 Pa (the step is 0.9 of
-  its elastic limit) [1e5], float32 / float64 [float32]. Error: the RMS difference of the mean
-  velocity against the DEM's 2.5 mm field over the DEM's RMS speed [-] (issue 11's measure);
+  its elastic limit) [1e5], float32 / float64 [float32], and at E = 1e5 Pa in float32 the remap
+  every k = 2 / 4 / 8 steps (``GranularMechanics.remap_every``; k = 1 elsewhere) [4]. Error:
+  the RMS difference of the mean velocity against the DEM's 2.5 mm field over the DEM's RMS
+  speed [-] (issue 11's measure);
   the table adds the same difference against the sweep's finest point (2 mm, 1e6 Pa, float64;
   in ``--quick`` the finest there is), the angle, layer, top speed, bed rotation ratio and the
   M(t) RMSE of 2136 tracers in this flow's mean over the half revolution, 3 revolutions, against
-  the DEM (the pipeline's answer; its sampling floor is ~0.025, case C1), with its own Pareto
+  the DEM (the pipeline's answer; its sampling floor is ~0.025, case C1; the mean over 4 tracer
+  draws, with their spread), with its own Pareto
   front (the one ``jaxgran.setup.presets`` is chosen from). The wall time is the flow run's
   alone.
 
@@ -197,15 +200,18 @@ def case_c4(quick: bool) -> tuple[list[dict], dict]:
                   "reference_I_end": float(ref[-1])}
 
 
+B1_REMAP_EVERY = (2, 4, 8)  # remap intervals swept at E = 1e5 Pa, float32 (k = 1 in the main grid)
+B1_SEEDS = 4  # tracer draws per B1 point: M(t)'s RMSE is their mean (the table gives their spread)
 B1_DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
 
 
-def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem) -> tuple[dict, tuple]:
+def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem,
+             remap_every: int = 1) -> tuple[dict, tuple]:
     """One B1 setting: its row and (its mean velocity on the DEM's cells, where it counts)."""
     params = jg.Params(**cal["params"]).replace(rpm=60.0 / period, fill=dem_fill("drum40"), E=E)
     dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
     scene = jg.scenes.drum(diameter=DRUM_DIAMETER, dx=dx, effects=("mechanics", "convection"), dt=dt,
-                           precision=prec, material=cal["numerical"]["material"])
+                           precision=prec, material=cal["numerical"]["material"], remap_every=remap_every)
     fn = jax.jit(lambda p: jg.simulate_pure(scene, p, 1.5 * period, period / 80))
     clock = time.perf_counter()
     compiled = fn.lower(params).compile()
@@ -216,14 +222,19 @@ def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem) ->
     fm = flow_measures(scene, traj, period)
     err, (_, _, ours, _, ok) = dem_velocity_error(scene.grid, fm["vel"], fm["evf"], fm["nodal_m"])
     flow = tm.frozen_flow(traj, 0.5 * period, radius=0.5 * DRUM_DIAMETER)
-    t, M = mixing_curve(flow, period, params, float(params.d_p), 0.01, BIN, 3.0)
     t_dem, m_ref = m_dem
-    row = {"dx_m": dx, "E_Pa": E, "precision": prec, "wall_s": wall, "compile_s": compile_s,
+    rmse = []
+    for seed in range(B1_SEEDS):
+        t, M = mixing_curve(flow, period, params, float(params.d_p), 0.01, BIN, 3.0, seed=seed)
+        rmse.append(float(np.sqrt(np.mean((np.interp(t_dem, t, M) - m_ref) ** 2))))
+    row = {"dx_m": dx, "E_Pa": E, "precision": prec, "remap_every": remap_every, "wall_s": wall,
+           "compile_s": compile_s,
            "steps": int(round(1.5 * period / dt)), "error": err["rms_m_s"] / err["dem_rms_speed_m_s"],
            "angle_deg": fm["angle_deg"], "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
            "bed_rotation_ratio": fm["bed_rotation_ratio"],
-           "M_rmse": float(np.sqrt(np.mean((np.interp(t_dem, t, M) - m_ref) ** 2))),
-           "label": f"dx {dx * 1e3:g} mm, E {E:.0e}, {prec[-2:]}"}
+           "M_rmse": float(np.mean(rmse)), "M_rmse_seeds": rmse,
+           "label": f"dx {dx * 1e3:g} mm, E {E:.0e}, {prec[-2:]}" + (f", remap k={remap_every}"
+                                                                      if remap_every > 1 else "")}
     print(f"  b1 {row['label']}: {wall:.1f} s, error {row['error']:.3f}", flush=True)
     return row, (ours, ok)
 
@@ -234,12 +245,16 @@ def case_b1(quick: bool) -> tuple[list[dict], dict]:
     dem = dem_csv("drum40/drum40_mixing_extra.csv")
     keep = np.asarray(dem["revolutions"]) <= 3 + 1e-9
     m_dem = np.asarray(dem["revolutions"])[keep] * period, np.asarray(dem["M_aroundP_5mm"])[keep]
+    meshes = (5e-3, 3.5e-3) if quick else (5e-3, 3.5e-3, 2.5e-3, 2e-3)
     points = [b1_point(cal, dx, E, prec, period, m_dem)
               for E in ((1e5,) if quick else (1e5, 1e6))
               for prec in (("float32",) if quick else PRECISIONS)
-              for dx in ((5e-3, 3.5e-3) if quick else (5e-3, 3.5e-3, 2.5e-3, 2e-3))]
+              for dx in meshes]
+    points += [b1_point(cal, dx, 1e5, "float32", period, m_dem, remap_every=k)
+               for k in ((4,) if quick else B1_REMAP_EVERY) for dx in meshes]
     rows = [row for row, _ in points]
-    finest = max(range(len(rows)), key=lambda i: (-rows[i]["dx_m"], rows[i]["E_Pa"], rows[i]["precision"]))
+    finest = max(range(len(rows)), key=lambda i: (-rows[i]["dx_m"], rows[i]["E_Pa"], rows[i]["precision"],
+                                                  -rows[i]["remap_every"]))
     ours_ref, ok_ref = points[finest][1]
     for row, (ours, ok) in points:
         both = ok & ok_ref
@@ -299,12 +314,13 @@ def table(case: str, rows: list[dict]) -> None:
     print(f"\n{TITLES[case]} ({ERRORS[case]}); * = on the Pareto front")
     if case == "b1":
         print("| setting | wall [s] | error vs DEM | vs finest | angle [deg] | layer [mm] | top speed [m/s] "
-              "| bed ratio | M(t) RMSE | front (error) | front (M) |")
+              f"| bed ratio | M(t) RMSE (mean +- std, {B1_SEEDS} tracer draws) | front (error) | front (M) |")
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in sorted(rows, key=lambda r: r["wall_s"]):
             print(f"| {r['label']} | {r['wall_s']:.3g} | {r['error']:.3f} | {r['error_vs_finest']:.3f} "
                   f"| {r['angle_deg']:.1f} | {r['layer_m'] * 1e3:.1f} | {r['u_top_m_s']:.3f} "
-                  f"| {r['bed_rotation_ratio']:.2f} | {r['M_rmse']:.3f} | {'*' if r['on_front'] else ''} "
+                  f"| {r['bed_rotation_ratio']:.2f} | {r['M_rmse']:.3f} +- {np.std(r['M_rmse_seeds']):.3f} "
+                  f"| {'*' if r['on_front'] else ''} "
                   f"| {'*' if r['on_front_M'] else ''} |")
         print("| DEM drum40 | 568 (its README) | 0 | - | 29.0 | 9.9 | 0.185 | 0.97 | 0 | | |")
         return

@@ -25,7 +25,10 @@ It prints figures and asserts nothing about them. It reports:
 4. wall-clock seconds per simulated second (``s_per_step / scene.dt``) of the B1 drum at
    dx = 2 mm, float32 and float64, at E = 1 MPa and with the stiffness scaling E = 0.1 MPa of
    the B1 experiment (``dt = 0.9 stable_dt(1e5, ...)``: 3.2 times the step), beside the DEM's
-   34.5 s per simulated second (LIGGGHTS, one core, ``shared/dem/drum40``).
+   34.5 s per simulated second (LIGGGHTS, one core, ``shared/dem/drum40``);
+5. the flow step of item 1 (drum 2 mm, float32) with the remap every k = 1, 2, 4, 8 steps
+   (``GranularMechanics.remap_every``): ms per step over a multiple of 8 steps (the remap's cost
+   shared by its k steps), in interleaved rounds, and the speed-up over k = 1.
 
 Timing: ``transport.Timer``, many steps in one jitted ``lax.fori_loop`` with a traced step count
 (XLA runs it as the same while loop as a ``lax.scan`` of fixed length; one compilation serves
@@ -374,6 +377,31 @@ def breakdown(dx, target_s, repeats, flow_timer: Timer, with_phase: bool) -> tup
     return out, full, (state0, params, kin, dt)
 
 
+REMAP_EVERY = (1, 2, 4, 8)
+
+
+def remap_interval(target_s: float, repeats: int) -> dict:
+    """Item 5: the B1 drum's flow step (float32) with the remap every k of
+    :data:`REMAP_EVERY` steps, timed over the same multiple of 8 steps in interleaved rounds."""
+    timers = {}
+    with precision("float32"):
+        for k in REMAP_EVERY:
+            scene = drum_scene(B1_DX, FLOW, "float32")
+            scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=k))
+            params = params_of("float32")
+            kin, state = setup_jit(scene, params)
+            timers[k] = Timer(composed(scene), state, params, kin, jnp.asarray(scene.dt, "float32"), target_s)
+        steps = 8 * max(1, min(t.steps for t in timers.values()) // 8)
+        for t in timers.values():
+            t.steps = steps
+        for _ in range(repeats):
+            for t in timers.values():
+                t.sample()
+    base = timers[1].figures()["s_per_step"]
+    return {k: {**t.figures(), "fusions": fusions(t), "finite": check(t.out, t.args[0])[0],
+                "speedup_vs_k1": base / t.figures()["s_per_step"]} for k, t in timers.items()}
+
+
 def dem_seconds() -> tuple[float, str]:
     """Wall-clock seconds per simulated second of the DEM drum40 and where the figure is from."""
     try:
@@ -490,6 +518,13 @@ def main(argv=None) -> dict:
                   f"{wall:>12.2f} {wall / dem_s:>7.2f}")
         b1["cases"][label] = rows
 
+    remap = remap_interval(target_s, repeats)
+    print(f"\nFlow step, drum {1e3 * B1_DX:g} mm float32, remap every k steps "
+          "(GranularMechanics.remap_every)")
+    print(f"{'k':>3} {'ms/step':>8} {'speed-up':>9} {'fusions':>7}")
+    for k, r in remap.items():
+        print(f"{k:>3} {1e3 * r['s_per_step']:>8.3f} {r['speedup_vs_k1']:>9.2f} {r['fusions']:>7d}")
+
     figures = {
         "benchmark": "mechanics", "quick": quick, "jax": jax.__version__,
         "backend": jax.default_backend(), "cpus": os.cpu_count(), "llc_bytes": llc,
@@ -501,6 +536,7 @@ def main(argv=None) -> dict:
                          "(3D) in float32, twice that in float64",
         "float32_runs": "with jax_enable_x64 off (under x64 the float32 flow step promotes eps_p to float64)",
         "triad": triads, "runs": runs, "b1_flow_step_hlo": counts, "breakdown": bd, "b1": b1,
+        "remap_every": remap,
         "summary": {
             "mcell_updates_per_s": {f"{fmt_case(r)} {r['dtype']}": r["cell_updates_per_s"] / 1e6
                                     for r in runs},

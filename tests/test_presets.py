@@ -22,6 +22,7 @@ def test_a_preset_sets_dx_precision_and_the_step_of_its_stiffness(name):
     assert scene.grid.dx == pytest.approx(chosen.dx_per_d_p * 1.5e-3)
     assert scene.precision == chosen.precision
     assert scene.dt == pytest.approx(_flow_dt(chosen.E, params, scene.grid.dx))
+    assert scene.motion.remap_every == chosen.remap_every
     # without params: the default Params' d_p, at the preset's stiffness
     bare = jg.scenes.drum(diameter=0.1, preset=name)
     assert bare.grid.dx == pytest.approx(chosen.dx_per_d_p * jg.Params().d_p)
@@ -29,20 +30,22 @@ def test_a_preset_sets_dx_precision_and_the_step_of_its_stiffness(name):
 
 
 def test_presets_are_ordered_by_cost():
-    """fast is coarser or as coarse and at most as stiff as balanced, balanced as accurate."""
+    """fast is coarser or as coarse, at most as stiff and remaps at most as often as balanced,
+    balanced as accurate; no two presets are the same setting."""
     fast, balanced, accurate = (presets.PRESETS[k] for k in ("fast", "balanced", "accurate"))
     assert fast.dx_per_d_p >= balanced.dx_per_d_p >= accurate.dx_per_d_p
     assert fast.E <= balanced.E <= accurate.E
-    assert (fast.dx_per_d_p, fast.E) != (balanced.dx_per_d_p, balanced.E) != (accurate.dx_per_d_p, accurate.E)
+    assert fast.remap_every >= balanced.remap_every >= accurate.remap_every
+    settings = {(p.dx_per_d_p, p.precision, p.E, p.remap_every) for p in (fast, balanced, accurate)}
+    assert len(settings) == 3
 
 
 def test_a_preset_refuses_what_it_sets_and_names_the_field():
     with pytest.raises(jg.ParameterError, match="preset = 'fsat'.*did you mean 'fast'"):
         jg.scenes.drum(preset="fsat")
-    with pytest.raises(jg.ParameterError, match="preset = 'fast'.*dx and precision left unset"):
-        jg.scenes.drum(preset="fast", dx=3e-3)
-    with pytest.raises(jg.ParameterError, match="preset = 'fast'.*dx and precision left unset"):
-        jg.scenes.drum(preset="fast", precision="float64")
+    for given in ({"dx": 3e-3}, {"precision": "float64"}, {"remap_every": 1}):
+        with pytest.raises(jg.ParameterError, match="preset = .fast.*dx, precision and remap_every left"):
+            jg.scenes.drum(preset="fast", **given)
     with pytest.raises(jg.ParameterError, match=r"params = 'Params\(E=1e\+06\)'.*E = 100000 Pa"):
         jg.scenes.drum(preset="fast", params=jg.Params(E=1e6))
     # 12 cells of 2.5 d_p = 5 mm need a 60 mm drum
@@ -80,7 +83,7 @@ def test_scene_file_preset_sets_params_E_unless_the_file_does(tmp_path):
     # the file's own E of another value is refused (the preset's step follows its E)
     with pytest.raises(jg.ParameterError, match="scene.params|params"):
         sf.load_scene_file(_drum_file(tmp_path, "dx", "precision", "dt"), ["params.E=3e5"])
-    with pytest.raises(jg.ParameterError, match="scene.preset = 'balanced'.*dx and precision"):
+    with pytest.raises(jg.ParameterError, match="scene.preset = 'balanced'.*dx, precision and remap_every"):
         sf.load_scene_file(_drum_file(tmp_path, "precision", "dt", "E"))
     with pytest.raises(jg.UnknownKeyError, match="scene.preset"):
         sf.load_scene_file("silo", ["scene.preset=fast"])

@@ -59,7 +59,7 @@ class Motion(abc.ABC):
         """The ``"convection"`` effect: carry the material and its concentrations with the
         motion over ``dt`` [s]. Returns (State, the step's ratio to its stability limit)."""
 
-    def complete(self, state: State, grid: Grid) -> State:
+    def complete(self, state: State, params, grid: Grid, scheme: Scheme) -> State:
         """Finish any transport the motion defers over several steps, so that a saved state's
         fields agree with each other (the driver calls it before every save; default:
         nothing deferred)."""

@@ -29,12 +29,12 @@ from ..core.scheme import LIMITERS, Scheme
 from ..core.smooth import vapour_weight, without_vapour_tangent
 from ..core.state import Kinematics, State
 from ..transport import advection
-from ..transport.advection import convection_dt
 from . import contact
 from .eulerian import face_velocities, remap_step
 from .lagrangian import (
     MATERIALS,
     MechanicsState,
+    PendingRemap,
     elastic_wave_speed,
     lagrangian_step,
     loose_relaxation,
@@ -161,6 +161,18 @@ class GranularMechanics(Motion):
             scenes' THINC surface the exact tangent of a revolution at 2 mm stays bounded and
             follows central differences (G3), so the cut is for ``thinc = 0`` runs longer than
             about a second at 2 mm.
+        remap_every: the Eulerian remap runs on every k-th step (k = 1: every step, the
+            default), moving the material, its fields and momentum by the face displacements
+            summed over the k steps (:class:`jaxgran.mechanics.lagrangian.PendingRemap`); in
+            between the material stays in its cells (loosely filled cells still unload every
+            step) and the motion deforms it in place. The flow step's Courant number is ~1e-3
+            (the elastic step limit is about 1 / (50 Courant) at a drum's speeds), so a remap
+            of k steps moves the material a hundredth of a cell or less while the remap costs
+            about half of the flow step: k trades a transport lag of k - 1 steps for the
+            remap's cost (``benchmarks/accuracy_cost.py --cases b1`` measures it). Static (the
+            schedule does not depend on the flow, so derivatives see no switch and ``vmap``
+            keeps the saving); a run whose summed Courant number passes ``Scheme.cfl`` is
+            stopped with its step, like any transport step past its limit.
     """
 
     bodies: tuple = ()
@@ -186,6 +198,7 @@ class GranularMechanics(Motion):
     vapour_fill: float = 0.0
     mixture_friction: bool = False
     end_wall_axes: tuple = ()
+    remap_every: int = 1
     computed: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -225,6 +238,9 @@ class GranularMechanics(Motion):
                 self.loose_width, "0 <= loose_width <= 0.1 [-]")
         require(is_number(self.vapour_fill) and 0 <= self.vapour_fill <= 0.01, "vapour_fill",
                 self.vapour_fill, "0 <= vapour_fill <= 0.01 [-]")
+        require(isinstance(self.remap_every, int) and not isinstance(self.remap_every, bool)
+                and 1 <= self.remap_every <= 64, "remap_every", self.remap_every,
+                "an integer 1 <= remap_every <= 64 [steps]")
 
     def check(self, grid: Grid) -> None:
         """Refuse a motion that does not fit ``grid``."""
@@ -325,8 +341,13 @@ class GranularMechanics(Motion):
         n = len(self.bodies)
         return dataclasses.replace(flow, stress=stress, m=evf, force=jnp.zeros_like(flow.vel),
                                    torque=jnp.zeros((n,), evf.dtype), gamma_dot=jnp.zeros_like(evf),
-                                   fluidity=jnp.zeros_like(evf),
+                                   fluidity=jnp.zeros_like(evf), remap=self.remap_start(grid, evf.dtype),
                                    **self.cycle_start(grid, evf.dtype))
+
+    def remap_start(self, grid: Grid, dtype, moves=0):
+        """No motion pending (``remap_every`` > 1), after ``moves`` remaps; None for a remap
+        every step."""
+        return None if self.remap_every == 1 else PendingRemap.start(grid, dtype, moves)
 
     def cycle_start(self, grid: Grid, dtype) -> dict:
         """The MechanicsState fields of the concentration transport at the start of a cycle (no
@@ -389,36 +410,71 @@ class GranularMechanics(Motion):
         return dataclasses.replace(state, mechanics=new), kin
 
     def advect(self, state: State, params, kin: Kinematics, grid: Grid, dt: float, scheme: Scheme):
-        """The Eulerian phase: material, stress, plastic strain, the concentrations (every step,
-        or sub-cycled: :meth:`_subcycle`) and momentum back to the grid over ``dt`` [s]
-        (``scheme.limiter`` and ``scheme.thinc`` for the material fraction).
-        Returns (State, Courant ratio to ``scheme.cfl``)."""
-        limiter, cfl = scheme.limiter, scheme.cfl
+        """The Eulerian phase over ``dt`` [s]: material, stress, plastic strain, the
+        concentrations (every step, or sub-cycled: :meth:`_subcycle`) and momentum back to the
+        grid (``scheme.limiter`` and ``scheme.thinc`` for the material fraction); with
+        ``remap_every`` k > 1, the step's face displacements are summed and the remap moves by
+        the sum on every k-th step (:attr:`MechanicsState.remap`). Loosely filled cells unload
+        every step. Returns (State, the remap's Courant number, summed over the pending steps,
+        as a ratio to ``scheme.cfl``)."""
+        if self.remap_every == 1:
+            disp = tuple(u * dt for u in kin.face_vel)
+            return self._remap(state, params, disp, dt, grid, dt, scheme, state.step)
+        pending = state.mechanics.remap
+        assert pending is not None  # the state of a remap every k > 1 steps
+        disp = tuple(d + u * dt for d, u in zip(pending.disp, kin.face_vel))
+        held = PendingRemap(disp, pending.time + dt, pending.steps + 1, pending.moves)
+
+        def hold(s):
+            s, ratio = self._unload(s, params, grid, dt), self._courant(disp, grid, scheme)
+            return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=held)), ratio
+
+        def move(s):
+            s, ratio = self._remap(s, params, disp, held.time, grid, dt, scheme, pending.moves)
+            done = PendingRemap.start(grid, s.evf.dtype, pending.moves + 1)
+            return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=done)), ratio
+
+        return jax.lax.cond(held.steps >= self.remap_every, move, hold, state)
+
+    @staticmethod
+    def _courant(disp, grid: Grid, scheme: Scheme):
+        """The largest face displacement ``disp`` in cells over ``scheme.cfl``."""
+        return jnp.max(jnp.stack([jnp.max(jnp.abs(d)) for d in disp])) / (grid.dx * scheme.cfl)
+
+    def _unload(self, state: State, params, grid: Grid, dt):
+        """A loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx
+        over ``dt`` [s]: a rate integrated exactly, not a per-step multiplier
+        (:func:`jaxgran.mechanics.lagrangian.loose_relaxation`)."""
+        flow = state.mechanics
+        c = elastic_wave_speed(params.E, params.nu, params.rho)
+        keep = loose_relaxation(flow.m, dt, c, grid.dx, self.loose_fill, self.loose_width) * (flow.m > 0)
+        flow = dataclasses.replace(flow, stress=keep[..., None] * flow.stress)
+        return dataclasses.replace(state, mechanics=flow)
+
+    def _remap(self, state: State, params, disp, span, grid: Grid, dt, scheme: Scheme, parity):
+        """Remap the face displacements ``disp`` [m] of the last ``span`` [s] (sweep order by
+        ``parity``), then unload over the step ``dt`` [s]; returns (State, Courant ratio)."""
         flow = state.mechanics
         ns, nc = state.conc.shape[0], flow.stress.shape[-1]
         carried = [] if self.subcycled else [state.conc]
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
-        vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, dt, params.rho, state.step,
-                                            limiter=limiter, field_limiter=self.field_limiter,
+        face_u = tuple(d / span for d in disp)
+        vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, span, params.rho, parity,
+                                            limiter=scheme.limiter, field_limiter=self.field_limiter,
                                             vapour_fill=self.vapour_fill, thinc=scheme.thinc,
-                                            face_u=kin.face_vel)
+                                            face_u=face_u)
         vel = jnp.where(jnp.asarray(self.fixed(grid)), 0.0, vel)
-        # a loosely filled (disconnected) cell unloads its stress at the elastic rate c / dx:
-        # a rate integrated exactly over dt, not a per-step multiplier (flow.loose_relaxation)
-        c = elastic_wave_speed(params.E, params.nu, params.rho)
-        keep = loose_relaxation(m, dt, c, grid.dx, self.loose_fill, self.loose_width) * (m > 0)
-        stress = keep[..., None] * jnp.moveaxis(fields[-1 - nc:-1], 0, -1)
+        stress = jnp.moveaxis(fields[-1 - nc:-1], 0, -1)
         if self.vapour_fill > 0:
             w = vapour_weight(m, self.vapour_fill)
             stress = without_vapour_tangent(stress, w[..., None])
             m = without_vapour_tangent(m, w)
         flow = dataclasses.replace(flow, vel=vel, m=m, stress=stress, eps_p=fields[-1])
-        ratio = dt / convection_dt(kin, grid, cfl)
         conc = state.conc if self.subcycled else stencils.unit_interval(fields[:ns])
         state = dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=conc, mechanics=flow)
         if self.subcycled:
-            state = self._subcycle(state, fluxes, grid, state.step)
-        return state, ratio
+            state = self._subcycle(state, fluxes, grid, parity)
+        return self._unload(state, params, grid, dt), self._courant(disp, grid, scheme)
 
     def _subcycle(self, state: State, step_flux, grid: Grid, parity):
         """Add one remap step's material fluxes ``step_flux`` (swept in the order of ``parity``)
@@ -461,10 +517,22 @@ class GranularMechanics(Motion):
         flow = dataclasses.replace(flow, conc_flux=acc, conc_steps=steps, conc_moves=moves)
         return dataclasses.replace(state, conc=conc, mechanics=flow)
 
-    def complete(self, state: State, grid: Grid) -> State:
-        """Move the concentrations by the pending fluxes (sub-cycled transport), so that the
-        saved concentrations and material agree; its material Courant number is below
-        ``conc_courant`` (else it would have moved), so the move is bounded."""
+    def complete(self, state: State, params, grid: Grid, scheme: Scheme) -> State:
+        """Remap the pending motion (``remap_every`` > 1), then move the concentrations by the
+        pending fluxes (sub-cycled transport), so that the saved fields agree with each other
+        and a resumed run starts from nothing pending. The concentrations' material Courant
+        number is below ``conc_courant`` (else they would have moved), so their move is
+        bounded."""
+        if self.remap_every > 1:
+            pending = state.mechanics.remap
+
+            def flush(s):
+                disp, span = pending.disp, jnp.maximum(pending.time, jnp.finfo(s.evf.dtype).tiny)
+                s, _ = self._remap(s, params, disp, span, grid, 0.0, scheme, pending.moves)
+                start = self.remap_start(grid, s.evf.dtype, pending.moves + 1)
+                return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=start))
+
+            state = jax.lax.cond(pending.steps > 0, flush, lambda s: s, state)
         if not self.subcycled:
             return state
         flow = state.mechanics

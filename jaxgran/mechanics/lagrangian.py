@@ -60,6 +60,8 @@ class MechanicsState(eqx.Module):
         conc_moves: how many times they have moved (int; its parity picks the sweep order).
         fluidity: granular fluidity g [1/s] per cell of the ``"nonlocal"`` material, last step
             (zero for the other materials; None in a bare :meth:`at_rest` state).
+        remap: with a remap every k > 1 steps (``GranularMechanics.remap_every``), the motion
+            not yet remapped (:class:`PendingRemap`); None otherwise.
     """
 
     vel: jnp.ndarray
@@ -73,6 +75,7 @@ class MechanicsState(eqx.Module):
     conc_steps: jnp.ndarray | None = None
     conc_moves: jnp.ndarray | None = None
     fluidity: jnp.ndarray | None = None
+    remap: PendingRemap | None = None
 
     @classmethod
     def at_rest(cls, grid: Grid, dtype) -> MechanicsState:
@@ -81,6 +84,28 @@ class MechanicsState(eqx.Module):
             jnp.zeros(grid.shape + (4 if grid.dim == 2 else 6,), dtype),
             jnp.zeros(grid.shape, dtype),
         )
+
+
+class PendingRemap(eqx.Module):
+    """The motion of the steps since the last remap (``GranularMechanics.remap_every`` > 1).
+
+    Attributes:
+        disp: per axis, the normal displacement [m] of every face (face shape) summed over
+            those steps: the remap moves the material by it at once.
+        time: their duration [s]; steps: how many (int); moves: remaps so far (int; its
+            parity picks the sweep order).
+    """
+
+    disp: tuple
+    time: jnp.ndarray
+    steps: jnp.ndarray
+    moves: jnp.ndarray
+
+    @classmethod
+    def start(cls, grid: Grid, dtype, moves=0) -> PendingRemap:
+        """Nothing pending, after ``moves`` remaps."""
+        return cls(tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim)),
+                   jnp.zeros((), dtype), jnp.zeros((), jnp.int32), jnp.asarray(moves, jnp.int32))
 
 
 MECHANICS_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot", "fluidity")

@@ -57,7 +57,8 @@ def _advance(scene, state, params, kin, n_saves: int, steps: int, dt: float):
 
     @jax.checkpoint
     def interval(s, _):
-        s = scene.motion.complete(steps_of_interval(s), scene.grid)  # saves (and resumes) see agreeing fields
+        # saves (and resumes) see agreeing fields
+        s = scene.motion.complete(steps_of_interval(s), params, scene.grid, scene.scheme)
         return s, (s.t, s.evf, s.conc, s.substep_ratio, s.mechanics)
 
     return jax.lax.scan(interval, state, None, length=n_saves)
@@ -277,7 +278,8 @@ def _diagnose(evf, conc, ratio, cap, mech=None, speed_limit=math.inf):
                        f"({speed_limit:.4g} m/s) at node {where[:-1]}, component {where[-1]}: "
                        "the kinetic energy has blown up")
     return "substeps", (f"an operator needed {ratio * cap:.0f} sub-steps, cap {cap} "
-                        "(or a mech step above its limit)")
+                        "(or a mech step above its limit, or a remap of GranularMechanics.remap_every "
+                        "steps whose summed Courant number passed Scheme.cfl)")
 
 
 class Progress:

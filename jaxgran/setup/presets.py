@@ -6,11 +6,13 @@ docs/performance.md, section "Presets").
 
 A preset fixes the numerical knobs only: the cell size as a multiple of the grain diameter
 ``Params.d_p`` (the flowing layer is a few grains deep, so its resolution goes with d_p; the
-calibration's mesh rule is dx = d_p), the precision, and the scaled stiffness E, whose step
+calibration's mesh rule is dx = d_p), the precision, the scaled stiffness E, whose step
 limit sets the flow's cost (E is a :class:`jaxgran.Params` field, so a run takes the preset's
-through :meth:`Preset.params`). All three keep the calibration's E = 1e5 Pa and float32: on
-that front E = 1e6 Pa and float64 cost more and bought no accuracy in M(t). Material
-parameters are never part of a preset.
+through :meth:`Preset.params`), and the remap interval (``GranularMechanics.remap_every``: the
+remap, half of a flow step's cost, moves the material every k steps). All three keep the
+calibration's E = 1e5 Pa and float32: on that front E = 1e6 Pa and float64 cost more and bought
+no accuracy in M(t); all three remap every 4 steps, which moved each measure of B1 less than
+the next mesh refinement does. Material parameters are never part of a preset.
 """
 
 from __future__ import annotations
@@ -30,12 +32,15 @@ class Preset:
         dx_per_d_p: cell size over the grain diameter ``Params.d_p`` [-].
         precision: ``"float32"`` or ``"float64"``.
         E: the scaled Young's modulus the preset was measured at [Pa].
+        remap_every: the flow's remap runs every this many steps
+            (``GranularMechanics.remap_every``).
     """
 
     name: str
     dx_per_d_p: float
     precision: str
     E: float
+    remap_every: int
 
     def dx(self, params: Params | None) -> float:
         """The cell size [m] for the grain diameter of ``params`` (default :class:`Params`)."""
@@ -54,9 +59,9 @@ class Preset:
 
 
 PRESETS = {
-    "fast": Preset("fast", 2.5, "float32", 1e5),
-    "balanced": Preset("balanced", 1.25, "float32", 1e5),
-    "accurate": Preset("accurate", 1.0, "float32", 1e5),  # the calibration's setting
+    "fast": Preset("fast", 2.5, "float32", 1e5, 4),
+    "balanced": Preset("balanced", 1.25, "float32", 1e5, 4),
+    "accurate": Preset("accurate", 1.0, "float32", 1e5, 4),  # the calibration's mesh rule and E
 }
 
 

@@ -117,7 +117,9 @@ FACTORY_KEYS = {
         "length": Key("float", "m", "a 3D circular drum of this length between end walls of friction "
                       "mu_end (a whole number of dx); omit for quasi-2D"),
         "preset": Key("str", "-", '"fast", "balanced" or "accurate": sets dx (a multiple of params.d_p), '
-                      "precision and params.E (omit dx, precision and params.E beside it)"),
+                      "precision, remap_every and params.E (omit them beside it)"),
+        "remap_every": Key("int", "steps", "the flow's remap runs every this many steps, 1 to 64 "
+                           "(default 1: every step)"),
     },
     "column_collapse": {
         "width": Key("float", "m", "column width"),
