@@ -63,9 +63,9 @@ def test_pending_motion_is_the_summed_face_displacement_and_the_remap_moves_by_i
             np.testing.assert_array_equal(np.asarray(state.mechanics.m), np.asarray(m0))
             for d, t in zip(pending.disp, total):  # to round-off (XLA may fuse a multiply-add)
                 np.testing.assert_allclose(np.asarray(d), np.asarray(t), rtol=1e-14, atol=1e-22)
-            assert int(pending.steps) == n + 1 and int(pending.moves) == 0
+            assert int(pending.steps) == n + 1
             np.testing.assert_allclose(float(pending.time), (n + 1) * dt, rtol=1e-14)
-    assert int(pending.steps) == 0 and int(pending.moves) == 1
+    assert int(pending.steps) == 0
     assert all(float(jnp.abs(d).max()) == 0.0 for d in pending.disp)
     span = 4 * dt
     fields = jnp.concatenate([state.conc[:0], jnp.zeros((5,) + grid.shape)])  # m does not see them
@@ -78,10 +78,11 @@ def test_pending_motion_is_the_summed_face_displacement_and_the_remap_moves_by_i
     np.testing.assert_allclose(float(ratio), cr, rtol=1e-12)
 
 
-def test_conserves_material_and_species_and_flushes_at_every_save():
+def test_conserves_material_and_species_and_flushes_at_every_save(tmp_path):
     """1000 coupled steps of the spinning-up drum at k = 4 in saves of 250 steps (not a multiple
     of 4, so every save flushes a part interval): material and species to 1e-12 relative,
-    0 <= c <= 1, nothing pending at a save, and 62 remaps plus one flush per save."""
+    0 <= c <= 1, nothing pending at the end; and the run resumed from its file after two saves
+    ends bit-identical to the uninterrupted one."""
     scene = _drum(4)
     t_end = 1000 * scene.dt
     traj = jg.simulate(scene, PARAMS, t_end, t_end / 4, progress=False)
@@ -93,8 +94,14 @@ def test_conserves_material_and_species_and_flushes_at_every_save():
     assert c.min() >= 0.0 and c.max() <= 1.0
     final = traj.final.mechanics.remap
     assert int(final.steps) == 0 and float(final.time) == 0.0
-    assert int(final.moves) == 4 * (62 + 1)
     assert np.abs(np.asarray(traj.mechanics.vel[-1])).max() > 0.01  # the bed moves
+    out = str(tmp_path / "k4.h5")
+    jg.simulate(scene, PARAMS, t_end / 2, t_end / 4, progress=False, out=out)
+    resumed = jg.simulate(scene, PARAMS, t_end, t_end / 4, progress=False, out=out, resume=True)
+    for name in ("m", "vel", "stress"):
+        np.testing.assert_array_equal(np.asarray(getattr(resumed.mechanics, name)),
+                                      np.asarray(getattr(traj.mechanics, name)))
+    np.testing.assert_array_equal(np.asarray(resumed.conc), np.asarray(traj.conc))
 
 
 def test_the_lag_is_first_order_in_k():

@@ -344,10 +344,9 @@ class GranularMechanics(Motion):
                                    fluidity=jnp.zeros_like(evf), remap=self.remap_start(grid, evf.dtype),
                                    **self.cycle_start(grid, evf.dtype))
 
-    def remap_start(self, grid: Grid, dtype, moves=0):
-        """No motion pending (``remap_every`` > 1), after ``moves`` remaps; None for a remap
-        every step."""
-        return None if self.remap_every == 1 else PendingRemap.start(grid, dtype, moves)
+    def remap_start(self, grid: Grid, dtype):
+        """No motion pending (``remap_every`` > 1); None for a remap every step."""
+        return None if self.remap_every == 1 else PendingRemap.start(grid, dtype)
 
     def cycle_start(self, grid: Grid, dtype) -> dict:
         """The MechanicsState fields of the concentration transport at the start of a cycle (no
@@ -418,23 +417,31 @@ class GranularMechanics(Motion):
         every step. Returns (State, the remap's Courant number, summed over the pending steps,
         as a ratio to ``scheme.cfl``)."""
         if self.remap_every == 1:
-            disp = tuple(u * dt for u in kin.face_vel)
-            return self._remap(state, params, disp, dt, grid, dt, scheme, state.step)
+            state = self._remap(state, params, kin.face_vel, dt, grid, dt, scheme, state.step)
+            return state, self._courant(tuple(u * dt for u in kin.face_vel), grid, scheme)
         pending = state.mechanics.remap
         assert pending is not None  # the state of a remap every k > 1 steps
         disp = tuple(d + u * dt for d, u in zip(pending.disp, kin.face_vel))
-        held = PendingRemap(disp, pending.time + dt, pending.steps + 1, pending.moves)
+        held = PendingRemap(disp, pending.time + dt, pending.steps + 1)
 
         def hold(s):
             s, ratio = self._unload(s, params, grid, dt), self._courant(disp, grid, scheme)
             return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=held)), ratio
 
         def move(s):
-            s, ratio = self._remap(s, params, disp, held.time, grid, dt, scheme, pending.moves)
-            done = PendingRemap.start(grid, s.evf.dtype, pending.moves + 1)
-            return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=done)), ratio
+            face_u = tuple(d / held.time for d in disp)
+            s = self._remap(s, params, face_u, held.time, grid, dt, scheme, self._parity(s))
+            done = PendingRemap.start(grid, s.evf.dtype)
+            s = dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=done))
+            return s, self._courant(disp, grid, scheme)
 
         return jax.lax.cond(held.steps >= self.remap_every, move, hold, state)
+
+    def _parity(self, state: State):
+        """The sweep order of a remap every k steps: ``step // k``, which alternates from one
+        remap to the next k steps later, and which a run resumed from a file (its step count
+        saved, nothing pending) reproduces."""
+        return state.step // self.remap_every
 
     @staticmethod
     def _courant(disp, grid: Grid, scheme: Scheme):
@@ -451,14 +458,13 @@ class GranularMechanics(Motion):
         flow = dataclasses.replace(flow, stress=keep[..., None] * flow.stress)
         return dataclasses.replace(state, mechanics=flow)
 
-    def _remap(self, state: State, params, disp, span, grid: Grid, dt, scheme: Scheme, parity):
-        """Remap the face displacements ``disp`` [m] of the last ``span`` [s] (sweep order by
-        ``parity``), then unload over the step ``dt`` [s]; returns (State, Courant ratio)."""
+    def _remap(self, state: State, params, face_u, span, grid: Grid, dt, scheme: Scheme, parity):
+        """Remap the motion of the face velocities ``face_u`` [m/s] over ``span`` [s] (sweep
+        order by ``parity``), then unload over the step ``dt`` [s]."""
         flow = state.mechanics
         ns, nc = state.conc.shape[0], flow.stress.shape[-1]
         carried = [] if self.subcycled else [state.conc]
         fields = jnp.concatenate(carried + [jnp.moveaxis(flow.stress, -1, 0), flow.eps_p[None]])
-        face_u = tuple(d / span for d in disp)
         vel, m, fields, fluxes = remap_step(flow.vel, flow.m, fields, grid, span, params.rho, parity,
                                             limiter=scheme.limiter, field_limiter=self.field_limiter,
                                             vapour_fill=self.vapour_fill, thinc=scheme.thinc,
@@ -474,7 +480,7 @@ class GranularMechanics(Motion):
         state = dataclasses.replace(state, evf=jnp.minimum(m, 1.0), conc=conc, mechanics=flow)
         if self.subcycled:
             state = self._subcycle(state, fluxes, grid, parity)
-        return self._unload(state, params, grid, dt), self._courant(disp, grid, scheme)
+        return self._unload(state, params, grid, dt)
 
     def _subcycle(self, state: State, step_flux, grid: Grid, parity):
         """Add one remap step's material fluxes ``step_flux`` (swept in the order of ``parity``)
@@ -527,9 +533,10 @@ class GranularMechanics(Motion):
             pending = state.mechanics.remap
 
             def flush(s):
-                disp, span = pending.disp, jnp.maximum(pending.time, jnp.finfo(s.evf.dtype).tiny)
-                s, _ = self._remap(s, params, disp, span, grid, 0.0, scheme, pending.moves)
-                start = self.remap_start(grid, s.evf.dtype, pending.moves + 1)
+                span = jnp.maximum(pending.time, jnp.finfo(s.evf.dtype).tiny)
+                face_u = tuple(d / span for d in pending.disp)
+                s = self._remap(s, params, face_u, span, grid, 0.0, scheme, self._parity(s))
+                start = self.remap_start(grid, s.evf.dtype)
                 return dataclasses.replace(s, mechanics=dataclasses.replace(s.mechanics, remap=start))
 
             state = jax.lax.cond(pending.steps > 0, flush, lambda s: s, state)

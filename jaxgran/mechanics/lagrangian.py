@@ -92,20 +92,18 @@ class PendingRemap(eqx.Module):
     Attributes:
         disp: per axis, the normal displacement [m] of every face (face shape) summed over
             those steps: the remap moves the material by it at once.
-        time: their duration [s]; steps: how many (int); moves: remaps so far (int; its
-            parity picks the sweep order).
+        time: their duration [s]; steps: how many (int).
     """
 
     disp: tuple
     time: jnp.ndarray
     steps: jnp.ndarray
-    moves: jnp.ndarray
 
     @classmethod
-    def start(cls, grid: Grid, dtype, moves=0) -> PendingRemap:
-        """Nothing pending, after ``moves`` remaps."""
+    def start(cls, grid: Grid, dtype) -> PendingRemap:
+        """Nothing pending."""
         return cls(tuple(jnp.zeros(grid.face_shape(a), dtype) for a in range(grid.dim)),
-                   jnp.zeros((), dtype), jnp.zeros((), jnp.int32), jnp.asarray(moves, jnp.int32))
+                   jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
 
 
 MECHANICS_FIELDS = ("vel", "stress", "eps_p", "m", "force", "torque", "gamma_dot", "fluidity")
