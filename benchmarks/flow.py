@@ -27,7 +27,8 @@ It prints figures and asserts nothing about them. It reports:
    the B1 experiment (``dt = 0.9 stable_dt(1e5, ...)``: 3.2 times the step), beside the DEM's
    34.5 s per simulated second (LIGGGHTS, one core, ``shared/dem/drum40``);
 5. the flow step of item 1 (drum 2 mm, float32) with the remap every k = 1, 2, 4, 8 steps
-   (``GranularMechanics.remap_every``): ms per step over a multiple of 8 steps (the remap's cost
+   (``GranularMechanics.remap_every``), and without ``--quick`` B4's 3D high-shear mixer
+   (34 x 34 x 13 cells) at k = 1, 4: ms per step over a multiple of 8 steps (the remap's cost
    shared by its k steps), in interleaved rounds, and the speed-up over k = 1.
 
 Timing: ``transport.Timer``, many steps in one jitted ``lax.fori_loop`` with a traced step count
@@ -78,7 +79,7 @@ from jaxgran.mechanics.lagrangian import lagrangian_step, nodal_mass, stable_dt 
 from jaxgran.run.driver import setup  # noqa: E402
 from jaxgran.run.step import compose  # noqa: E402
 from jaxgran.setup.initial import Region  # noqa: E402
-from jaxgran.setup.scenes import Scene, drum  # noqa: E402
+from jaxgran.setup.scenes import Scene, bladed_mixer, drum  # noqa: E402
 from jaxgran.transport.diffusion import diffusion, diffusivity  # noqa: E402
 
 FLOW = ("mechanics", "convection")  # the flow step
@@ -377,29 +378,43 @@ def breakdown(dx, target_s, repeats, flow_timer: Timer, with_phase: bool) -> tup
     return out, full, (state0, params, kin, dt)
 
 
-REMAP_EVERY = (1, 2, 4, 8)
+REMAP_EVERY = {"drum": (1, 2, 4, 8), "mixer": (1, 4)}
 
 
-def remap_interval(target_s: float, repeats: int) -> dict:
-    """Item 5: the B1 drum's flow step (float32) with the remap every k of
-    :data:`REMAP_EVERY` steps, timed over the same multiple of 8 steps in interleaved rounds."""
-    timers = {}
+def remap_interval(target_s: float, repeats: int, quick: bool) -> dict:
+    """Item 5: the flow step (float32) with the remap every k steps, timed over the same
+    multiple of 8 steps in interleaved rounds, per case: the B1 drum at ``B1_DX`` (k of
+    :data:`REMAP_EVERY`) and, without ``quick``, B4's high-shear mixer (``benchmarks/padding.py``'s
+    ``B4``, 34 x 34 x 13 cells, 3D)."""
+    from padding import B4  # (padding imports this module)
+
+    def drum_every(k):
+        scene = drum_scene(B1_DX, FLOW, "float32")
+        return dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=k))
+
+    cases = {"drum": drum_every}
+    if not quick:
+        cases["mixer"] = lambda k: bladed_mixer(effects=FLOW, precision="float32", remap_every=k, **B4)
+    out = {}
     with precision("float32"):
-        for k in REMAP_EVERY:
-            scene = drum_scene(B1_DX, FLOW, "float32")
-            scene = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=k))
-            params = params_of("float32")
-            kin, state = setup_jit(scene, params)
-            timers[k] = Timer(composed(scene), state, params, kin, jnp.asarray(scene.dt, "float32"), target_s)
-        steps = 8 * max(1, min(t.steps for t in timers.values()) // 8)
-        for t in timers.values():
-            t.steps = steps
-        for _ in range(repeats):
+        for case, make in cases.items():
+            timers = {}
+            for k in REMAP_EVERY[case]:
+                scene = make(k)
+                params = params_of("float32")
+                kin, state = setup_jit(scene, params)
+                timers[k] = Timer(composed(scene), state, params, kin, jnp.asarray(scene.dt, "float32"),
+                                  target_s)
+            steps = 8 * max(1, min(t.steps for t in timers.values()) // 8)
             for t in timers.values():
-                t.sample()
-    base = timers[1].figures()["s_per_step"]
-    return {k: {**t.figures(), "fusions": fusions(t), "finite": check(t.out, t.args[0])[0],
-                "speedup_vs_k1": base / t.figures()["s_per_step"]} for k, t in timers.items()}
+                t.steps = steps
+            for _ in range(repeats):
+                for t in timers.values():
+                    t.sample()
+            base = timers[1].figures()["s_per_step"]
+            out[case] = {k: {**t.figures(), "fusions": fusions(t), "finite": check(t.out, t.args[0])[0],
+                             "speedup_vs_k1": base / t.figures()["s_per_step"]} for k, t in timers.items()}
+    return out
 
 
 def dem_seconds() -> tuple[float, str]:
@@ -518,12 +533,14 @@ def main(argv=None) -> dict:
                   f"{wall:>12.2f} {wall / dem_s:>7.2f}")
         b1["cases"][label] = rows
 
-    remap = remap_interval(target_s, repeats)
-    print(f"\nFlow step, drum {1e3 * B1_DX:g} mm float32, remap every k steps "
-          "(GranularMechanics.remap_every)")
-    print(f"{'k':>3} {'ms/step':>8} {'speed-up':>9} {'fusions':>7}")
-    for k, r in remap.items():
-        print(f"{k:>3} {1e3 * r['s_per_step']:>8.3f} {r['speedup_vs_k1']:>9.2f} {r['fusions']:>7d}")
+    remap = remap_interval(target_s, repeats, quick)
+    print(f"\nFlow step float32 with the remap every k steps (GranularMechanics.remap_every): drum "
+          f"{1e3 * B1_DX:g} mm, B4 mixer 34x34x13")
+    print(f"{'case':>6} {'k':>3} {'ms/step':>8} {'speed-up':>9} {'fusions':>7}")
+    for case, rows in remap.items():
+        for k, r in rows.items():
+            print(f"{case:>6} {k:>3} {1e3 * r['s_per_step']:>8.3f} {r['speedup_vs_k1']:>9.2f} "
+                  f"{r['fusions']:>7d}" + ("" if r["finite"] else "  NON-FINITE"))
 
     figures = {
         "benchmark": "mechanics", "quick": quick, "jax": jax.__version__,

@@ -7,7 +7,6 @@ give the same saves.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -21,7 +20,7 @@ from ..core.errors import InstabilityError, ParameterError
 from ..core.state import State
 from ..core.timeplan import plan
 from ..core.trajectory import Trajectory
-from ..mechanics.lagrangian import MECHANICS_FIELDS, elastic_wave_speed
+from ..mechanics.lagrangian import MECHANICS_FIELDS, MechanicsState, elastic_wave_speed
 from .step import compose, stable_substeps
 
 
@@ -222,9 +221,9 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
         if writer is not None:
             writer.close()
     saved_mech = None
-    if mechs[0] is not None:
+    if mechs[0] is not None:  # the saved series only (no step-to-step state: pending fluxes, remap)
         joined = {k: jnp.asarray(np.concatenate([f[k] for f in mechs])) for k in mechs[0]}
-        saved_mech = dataclasses.replace(state.mechanics, **joined)
+        saved_mech = MechanicsState(**joined)
     return Trajectory(jnp.asarray(np.concatenate(ts)), jnp.asarray(np.concatenate(evfs)),
                       jnp.asarray(np.concatenate(concs)), state, scene, saved_mech)
 

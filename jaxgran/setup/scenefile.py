@@ -183,6 +183,7 @@ FACTORY_KEYS = {
         "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "hourglass": Key("float", "-", "viscous hourglass coefficient"),
+        "remap_every": Key("int", "steps", "the flow's remap runs every this many steps, 1 to 64 (1)"),
     },
 }
 

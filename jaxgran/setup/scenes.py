@@ -476,7 +476,7 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
                  effects=("mechanics", "convection"), split: str = "top_bottom", dt: float | None = None,
                  material: str = "mohr_coulomb", safety: float = 0.5, hourglass: float = 0.05,
                  scheme: Scheme | None = None, precision: str = "float32", params=None,
-                 seed: int = 0) -> Scene:
+                 seed: int = 0, remap_every: int = 1) -> Scene:
     """B3 / B4: a 3D cylindrical vessel (vertical axis z, gravity along -z) of inner ``diameter``
     [m] with a flat floor, filled to ``fill_height`` [m] at rest (at-rest stress), stirred by
     ``blades`` flat blades evenly spaced on a vertical shaft of diameter ``shaft`` [m]
@@ -495,7 +495,9 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     ``MechanicsState.torque`` (the rotor's is the shaft torque about +z). The floor is the
     grid's plane z = 0 (no empty cells below it: the remap's free-surface reconstruction would
     take them for a surface); ``height`` [m] (default twice the taller of the bed and the
-    blades, plus 2 dx) is the grid's top, open.
+    blades, plus 2 dx) is the grid's top, open. ``remap_every``: the flow's remap runs every
+    this many steps (``GranularMechanics.remap_every``; the mixers' error against it is not
+    measured, their default is every step).
     The remap's face velocities are held out of the rotor's cells (``MovingBody.face_contact``,
     :func:`jaxgran.mechanics.contact.face_contact`); a known defect remains at the blades'
     edges, where nodes take the SDF's bisector normal and keep a velocity into one face after
@@ -541,7 +543,7 @@ def bladed_mixer(diameter: float = 0.249, shaft: float = 0.032, blades: int = 2,
     rotor_shape = Union((Circle((0.0, 0.0), 0.5 * shaft),) + arms)
     rotor = MovingBody(rotor_shape, axis, face_contact=True)
     flow = GranularMechanics(bodies=(floor, wall, rotor), gravity=(0.0, 0.0, -9.81), material=material,
-                             safety=safety, hourglass=hourglass, end_wall_axes=(2,))
+                             safety=safety, hourglass=hourglass, end_wall_axes=(2,), remap_every=remap_every)
     bed = Intersection((Circle((0.0, 0.0), R), Complement(rotor_shape),
                         Box((-far, -far, -far), (far, far, float(fill_height)))))
     initial = {"top_bottom": Region(bed, split_axis=2, split_at=0.5 * fill_height),
