@@ -7,6 +7,7 @@ give the same saves.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -223,7 +224,8 @@ def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int
     saved_mech = None
     if mechs[0] is not None:  # the saved series only (no step-to-step state: pending fluxes, remap)
         joined = {k: jnp.asarray(np.concatenate([f[k] for f in mechs])) for k in mechs[0]}
-        saved_mech = MechanicsState(**joined)
+        rest = {f.name: None for f in dataclasses.fields(MechanicsState) if f.name not in joined}
+        saved_mech = dataclasses.replace(state.mechanics, **joined, **rest)
     return Trajectory(jnp.asarray(np.concatenate(ts)), jnp.asarray(np.concatenate(evfs)),
                       jnp.asarray(np.concatenate(concs)), state, scene, saved_mech)
 
