@@ -1,8 +1,8 @@
 """Presets: named numerical settings of the flow solver's drum, each a point of the measured
 error-against-cost front of B1 (``python benchmarks/accuracy_cost.py --cases b1``: drum40 with
-the calibrated mu(I), dx 5 / 3.5 / 2.5 / 2 mm, E 1e5 / 1e6 Pa, float32 / float64; the front of
-the pipeline's answer, M(t) against the DEM; the error and time of each preset are in
-docs/performance.md, section "Presets").
+the calibrated mu(I), dx 5 / 3.5 / 2.5 / 2 mm, E 1e5 / 1e6 Pa, float32 / float64, the remap every
+1 / 2 / 4 / 8 steps; the front of the pipeline's answer, M(t) against the DEM; the error and
+time of each preset are in docs/performance.md, section "Presets").
 
 A preset fixes the numerical knobs only: the cell size as a multiple of the grain diameter
 ``Params.d_p`` (the flowing layer is a few grains deep, so its resolution goes with d_p; the
