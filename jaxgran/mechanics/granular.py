@@ -165,14 +165,14 @@ class GranularMechanics(Motion):
             default), moving the material, its fields and momentum by the face displacements
             summed over the k steps (:class:`jaxgran.mechanics.lagrangian.PendingRemap`); in
             between the material stays in its cells (loosely filled cells still unload every
-            step) and the motion deforms it in place. The flow step's Courant number is ~1e-3
-            (the elastic step limit is about 1 / (50 Courant) at a drum's speeds), so a remap
-            of k steps moves the material a hundredth of a cell or less while the remap costs
-            about half of the flow step: k trades a transport lag of k - 1 steps for the
-            remap's cost (``benchmarks/accuracy_cost.py --cases b1`` measures it). Static (the
-            schedule does not depend on the flow, so derivatives see no switch and ``vmap``
-            keeps the saving); a run whose summed Courant number passes ``Scheme.cfl`` is
-            stopped with its step, like any transport step past its limit.
+            step) and the motion deforms it in place. At the elastic step limit the material
+            moves ~1e-3 to 1e-2 of a cell per step (drum40: 0.18 m/s x 75 us / 2 mm), so a remap
+            of k = 4 steps moves it a few hundredths of a cell, while the remap costs about
+            half of the flow step (``benchmarks/flow.py`` item 2): k trades a transport lag of
+            k - 1 steps for the remap's cost (``benchmarks/accuracy_cost.py --cases b1``
+            measures it). Static (the schedule does not depend on the flow, so derivatives see
+            no switch and ``vmap`` keeps the saving); a run whose summed Courant number passes
+            ``Scheme.cfl`` is stopped with its step, like any transport step past its limit.
     """
 
     bodies: tuple = ()
