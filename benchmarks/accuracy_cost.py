@@ -35,7 +35,8 @@ Cases and knobs (every combination is one point; ``--quick`` the smaller sets in
   last half as the DEM README defines it (``experiments/b1_drum.py`` ``flow_measures``). Knobs:
   dx 5 / 3.5 / 2.5 / 2 mm [5 / 3.5], the scaled stiffness E = 1e5 / 1e6 Pa (the step is 0.9 of
   its elastic limit) [1e5], float32 / float64 [float32], and at E = 1e5 Pa in float32 the remap
-  every k = 2 / 4 / 8 steps (``GranularMechanics.remap_every``; k = 1 elsewhere) [4]. Error:
+  every k = 2 / 4 / 8 steps (``GranularMechanics.remap_every``; k = 1 elsewhere) [4], and the
+  step at safety 0.9 (0.81 dx / c_p, the presets' step; 0.45 elsewhere) with k = 1 and 4 [4]. Error:
   the RMS difference of the mean velocity against the DEM's 2.5 mm field over the DEM's RMS
   speed [-] (issue 11's measure);
   the table adds the same difference against the sweep's finest point (2 mm, 1e6 Pa, float64;
@@ -201,17 +202,19 @@ def case_c4(quick: bool) -> tuple[list[dict], dict]:
 
 
 B1_REMAP_EVERY = (2, 4, 8)  # remap intervals swept at E = 1e5 Pa, float32 (k = 1 in the main grid)
+B1_SAFETY = 0.9  # the longer step swept (GranularMechanics.safety; 0.5 elsewhere), with k = 1 and 4
 B1_SEEDS = 4  # tracer draws per B1 point: M(t)'s RMSE is their mean (the table gives their spread)
 B1_DEM = {"angle_deg": 29.0, "layer_m": 0.00987, "u_top_m_s": 0.185, "bed_rotation_ratio": 0.97}
 
 
 def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem,
-             remap_every: int = 1) -> tuple[dict, tuple]:
+             remap_every: int = 1, safety: float = 0.5) -> tuple[dict, tuple]:
     """One B1 setting: its row and (its mean velocity on the DEM's cells, where it counts)."""
     params = jg.Params(**cal["params"]).replace(rpm=60.0 / period, fill=dem_fill("drum40"), E=E)
-    dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, 0.5))
+    dt = 0.9 * float(stable_dt(E, params.nu, params.rho, dx, safety))
     scene = jg.scenes.drum(diameter=DRUM_DIAMETER, dx=dx, effects=("mechanics", "convection"), dt=dt,
-                           precision=prec, material=cal["numerical"]["material"], remap_every=remap_every)
+                           precision=prec, material=cal["numerical"]["material"], remap_every=remap_every,
+                           safety=safety)
     fn = jax.jit(lambda p: jg.simulate_pure(scene, p, 1.5 * period, period / 80))
     clock = time.perf_counter()
     compiled = fn.lower(params).compile()
@@ -227,14 +230,16 @@ def b1_point(cal: dict, dx: float, E: float, prec: str, period: float, m_dem,
     for seed in range(B1_SEEDS):
         t, M = mixing_curve(flow, period, params, float(params.d_p), 0.01, BIN, 3.0, seed=seed)
         rmse.append(float(np.sqrt(np.mean((np.interp(t_dem, t, M) - m_ref) ** 2))))
-    row = {"dx_m": dx, "E_Pa": E, "precision": prec, "remap_every": remap_every, "wall_s": wall,
+    row = {"dx_m": dx, "E_Pa": E, "precision": prec, "remap_every": remap_every, "safety": safety,
+           "wall_s": wall,
            "compile_s": compile_s,
            "steps": int(round(1.5 * period / dt)), "error": err["rms_m_s"] / err["dem_rms_speed_m_s"],
            "angle_deg": fm["angle_deg"], "layer_m": fm["layer_m"], "u_top_m_s": fm["u_top_m_s"],
            "bed_rotation_ratio": fm["bed_rotation_ratio"],
            "M_rmse": float(np.mean(rmse)), "M_rmse_seeds": rmse,
-           "label": f"dx {dx * 1e3:g} mm, E {E:.0e}, {prec[-2:]}" + (f", remap k={remap_every}"
-                                                                      if remap_every > 1 else "")}
+           "label": f"dx {dx * 1e3:g} mm, E {E:.0e}, {prec[-2:]}"
+                    + (f", remap k={remap_every}" if remap_every > 1 else "")
+                    + (f", safety {safety:g}" if safety != 0.5 else "")}
     print(f"  b1 {row['label']}: {wall:.1f} s, error {row['error']:.3f}", flush=True)
     return row, (ours, ok)
 
@@ -252,9 +257,11 @@ def case_b1(quick: bool) -> tuple[list[dict], dict]:
               for dx in meshes]
     points += [b1_point(cal, dx, 1e5, "float32", period, m_dem, remap_every=k)
                for k in ((4,) if quick else B1_REMAP_EVERY) for dx in meshes]
+    points += [b1_point(cal, dx, 1e5, "float32", period, m_dem, remap_every=k, safety=B1_SAFETY)
+               for k in ((4,) if quick else (1, 4)) for dx in meshes]
     rows = [row for row, _ in points]
     finest = max(range(len(rows)), key=lambda i: (-rows[i]["dx_m"], rows[i]["E_Pa"], rows[i]["precision"],
-                                                  -rows[i]["remap_every"]))
+                                                  -rows[i]["remap_every"], -rows[i]["safety"]))
     ours_ref, ok_ref = points[finest][1]
     for row, (ours, ok) in points:
         both = ok & ok_ref

@@ -207,20 +207,20 @@ def _flow_dt(dx: float, safety: float, params=None) -> float:
     return 0.9 * float(stable_dt(float(p.E), float(p.nu), float(p.rho), dx, safety))
 
 
-def _preset_settings(name, dx, precision, remap_every, params, diameter):
-    """(dx [m], precision, remap_every, params with the preset's E) of preset ``name`` for a
-    drum of ``diameter`` [m]; refuses dx, precision or remap_every given beside it, params of
-    another E, and a drum the preset's dx leaves under 12 cells across."""
+def _preset_settings(name, dx, precision, remap_every, safety, params, diameter):
+    """(dx [m], precision, remap_every, safety, params with the preset's E) of preset ``name``
+    for a drum of ``diameter`` [m]; refuses dx, precision, remap_every or safety given beside
+    it, params of another E, and a drum the preset's dx leaves under 12 cells across."""
     chosen = presets.preset(name)
-    require(dx is None and precision is None and remap_every is None, "preset", name,
-            "dx, precision and remap_every left unset beside a preset (it sets them), or no preset")
+    require(dx is None and precision is None and remap_every is None and safety is None, "preset", name,
+            "dx, precision, remap_every and safety left unset beside a preset (it sets them), or no preset")
     chosen.check(params)
     params = chosen.params(params)
     dx = chosen.dx(params)
     require(not is_number(diameter) or diameter >= 12 * dx, "preset", name,
             f"a drum of at least 12 cells of the preset's dx = {chosen.dx_per_d_p:g} d_p = {dx:g} m "
             f"(diameter >= {12 * dx:g} m), or a finer preset or dx")
-    return dx, chosen.precision, chosen.remap_every, params
+    return dx, chosen.precision, chosen.remap_every, chosen.safety, params
 
 
 DRUM_SHAPES = ("circle", "ellipse", "square")
@@ -241,13 +241,14 @@ def drum_interior(shape: str, diameter: float, aspect: float = 1.0):
 
 def drum(diameter: float = 0.07, dx: float | None = None, effects=("mechanics", "convection", "diffusion"),
          split: str = "left_right", dt: float | None = None, material: str = "mohr_coulomb",
-         safety: float = 0.5, hourglass: float = 0.05, scheme: Scheme | None = None,
+         safety: float | None = None, hourglass: float = 0.05, scheme: Scheme | None = None,
          precision: str | None = None, params=None, shape: str = "circle", aspect: float = 1.0,
          seed: int = 0, mixture_friction: bool = False, length: float | None = None,
          preset: str | None = None, remap_every: int | None = None) -> Scene:
     """Rotating drum with the flow solver, quasi-2D (3D with ``length``): the bed (``params.fill``)
     starts at rest with a level surface and the wall turns counter-clockwise at ``params.rpm`` with Coulomb
-    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit of ``params``
+    friction ``params.mu``. ``dt`` [s] defaults to 0.9 of the elastic limit ``safety dx / c_p``
+    (``safety`` default 0.5) of ``params``
     (:class:`jaxgran.Params`, its E, nu and rho; without it the defaults, E = 1 MPa): pass
     the Params the run will use, so that dt follows a scaled stiffness (the scene is static;
     the driver refuses a dt above the limit of the params it is given).
@@ -283,15 +284,16 @@ def drum(diameter: float = 0.07, dx: float | None = None, effects=("mechanics", 
     ``dx`` [m] (default 2e-3) and ``precision`` (default ``"float32"``) are set by ``preset``
     instead when one is named (:mod:`jaxgran.setup.presets`: ``"fast"``, ``"balanced"``,
     ``"accurate"``, points of B1's measured error-against-cost front): dx = the preset's
-    multiple of ``params.d_p``, its precision, its remap interval, and the step of its
-    stiffness E; ``params``, if given, must have that E (``Preset.params(p)`` sets it), and the
-    run must use it. ``remap_every`` (default 1 without a preset): the flow's remap runs every
+    multiple of ``params.d_p``, its precision, its remap interval, its step safety and the step
+    of its stiffness E; ``params``, if given, must have that E (``Preset.params(p)`` sets it),
+    and the run must use it. ``remap_every`` (default 1 without a preset): the flow's remap runs every
     this many steps (``GranularMechanics.remap_every``)."""
     if preset is not None:
-        dx, precision, remap_every, params = _preset_settings(preset, dx, precision, remap_every, params,
-                                                              diameter)
+        dx, precision, remap_every, safety, params = _preset_settings(preset, dx, precision, remap_every,
+                                                                      safety, params, diameter)
     dx = 2e-3 if dx is None else dx
     remap_every = 1 if remap_every is None else remap_every
+    safety = 0.5 if safety is None else safety
     precision = "float32" if precision is None else precision
     require(shape in DRUM_SHAPES, "shape", shape, f"one of {DRUM_SHAPES}")
     require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
