@@ -27,7 +27,8 @@ their ratio, and how close each jaxgran mode gets to the DEM's mixing curve (iss
    Also the flow step's cost at dx = 1.3 mm, the mesh that the rule dx = d_p gives 1.3 mm
    grains (timed over ``FINE_T`` s from rest after compiling; skipped with ``--quick``).
    ``--presets``: item 2 again (both tracer modes, no 1.3 mm mesh) on the drum of each named
-   preset (``jaxgran.setup.presets``: its dx per d_p, precision and E), each with its speed-up.
+   preset (``jaxgran.setup.presets``: its dx per d_p, precision, E, remap interval and step
+   safety), each with its speed-up.
 3. Time to the drum40 answer (settling or spin-up, then 3 revolutions of mixing): the DEM's
    16.5 s of simulated time at the rates measured here (settling at its own rate); jaxgran's
    spin-up (compilation included) plus 3 revolutions at the measured cost per revolution.

@@ -11,7 +11,9 @@ time, plus a few combinations:
   deg, mu in {0, 1e-4, 1}, Froude 3 (277 rpm, centrifuging), fill in {5, 95} %, chi in
   {0, 1}, the coarsest (D / 12) and finest (2 mm, the scene's default) dx, float32; and the
   mu(I) material (Jop et al.'s glass beads) alone, in float32, at Froude 3, at 95 % fill with
-  mu = 1, without rate dependence (mu_2 = mu_s) and with I_0 = 1e-3 at 2 mm. The gradient is
+  mu = 1, without rate dependence (mu_2 = mu_s) and with I_0 = 1e-3 at 2 mm; the presets'
+  numerics (remap every 4 steps, the step at safety 0.9) in float32, with drum40's mu(I) at 95 %
+  fill, and at Froude 3 (refused: 4 steps at the wall's speed pass Scheme.cfl). The gradient is
   d(final surface angle)/d(phi, mu, fill, rpm, chi) over 300 flow steps (mu(I): mu_s, mu_2 and
   I_0 in place of phi).
 * transport: the prescribed rolling drum (``jg.scenes.prescribed_drum``, dx = 2 mm, effects
@@ -32,7 +34,8 @@ time, plus a few combinations:
   E = 1e5 Pa, rho 1500, phi = 15 deg, psi = 0.1 deg, mu = 0.3, 30 rpm, chi = 0.1, colours
   top / bottom, float64), its revolution one turn of the blades; varied: fast blades (300 rpm,
   B4's top speed), phi in {1, 89} deg, B4's three raked (45 deg) and bevelled (45 deg) blades,
-  a deep bed (45 mm over 20 mm blades) in float32. The gradient is d(final mixing
+  a deep bed (45 mm over 20 mm blades) in float32, the presets' numerics (remap every 4 steps,
+  safety 0.9). The gradient is d(final mixing
   index)/d(phi, mu, rpm, chi) over 300 flow steps.
 * refusal: inputs just outside the model (phi = 90 deg, fill = 100 %, dx > D / 12, a shear
   cell of fewer than 8 cells across, a plate above half the scaled P-wave speed), which must
@@ -119,6 +122,7 @@ MIXTURE = (("phi", 35.0), ("phi_l", 15.0), ("l_seg", 5e-4))  # the mixture_frict
 MIXTURE_EFFECTS = FLOW_EFFECTS + ("percolation",)
 MIXTURE_SCENE = (("mixture_friction", True), ("split", "random"))
 DRUM3D = (("length", 0.02),)  # the 3D drum cases: four 5 mm cells between the end walls
+PRESET_STEP = (("remap_every", 4), ("safety", 0.9))  # the presets' (jaxgran.setup.presets) numerics
 
 
 def froude_rpm(froude: float, radius: float = RADIUS) -> float:
@@ -239,6 +243,12 @@ CASES = (
           note="3D drum, length 20 mm between end walls of friction mu_end"),
     _flow("mechanics/3D drum+float32+fill=95%", ("mu_end", 0.6), ("fill", 0.95), scene_kw=DRUM3D,
           precision="float32"),
+    _flow("mechanics/presets' step", scene_kw=PRESET_STEP, precision="float32",
+          note="the presets' remap every 4 steps and step 0.81 dx / c_p (safety 0.9)"),
+    _flow("mechanics/presets' step+mu_i drum40 fit+fill=95%", *DRUM40_FIT.items(), ("fill", 0.95),
+          scene_kw=PRESET_STEP, material="mu_i", precision="float32"),
+    _flow("mechanics/presets' step+Fr=3", ("rpm", FR3), scene_kw=PRESET_STEP, precision="float32",
+          expect="refused", note="4 steps at the wall's 1 m/s pass Scheme.cfl of a cell"),
     _flow("mechanics/nonlocal", material="nonlocal", note="nonlocal fluidity, A = 0.48 (Henann & Kamrin)"),
     _flow("mechanics/nonlocal+float32", material="nonlocal", precision="float32"),
     _flow("mechanics/nonlocal+Fr=3+fill=95%", ("rpm", FR3), ("fill", 0.95), material="nonlocal"),
@@ -280,6 +290,8 @@ CASES = (
     _mixer("mixer/phi=89", ("phi", 89.0)),
     _mixer("mixer/B4 blades", scene_kw=(("blades", 3), ("rake_deg", 45.0), ("bevel_deg", 45.0)),
            note="three raked, bevelled blades"),
+    _mixer("mixer/remap every 4+safety 0.9", scene_kw=PRESET_STEP,
+           note="the presets' remap interval and step on the mixer"),
     _mixer("mixer/deep bed+float32", scene_kw=(("fill_height", 0.045), ("height", 0.055)),
            precision="float32",
            note="the bed 2.25 blade heights deep, 82 % of the grid's height"),
@@ -311,12 +323,12 @@ def scene_of(case: Case, params: jg.Params):
                                     **{"wall_speed": SHEAR_SPEED, **dict(case.scene_kw)})
     if case.kind == "mixer":
         kw = {**MIXER_SCENE, **dict(case.scene_kw)}
-        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, float(params.rho), kw["dx"], 0.5))
+        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, float(params.rho), kw["dx"], kw.get("safety", 0.5)))
         return jg.scenes.bladed_mixer(effects=case.effects or FLOW_EFFECTS, dt=dt, precision=case.precision,
                                       material=case.material, **kw)
     if case.kind == "mechanics":
         dx = case.dx or FLOW_DX
-        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, 0.5))
+        dt = 0.9 * float(stable_dt(E_SCALED, 0.3, 930.0, dx, dict(case.scene_kw).get("safety", 0.5)))
         return jg.scenes.drum(diameter=DIAMETER, dx=dx, effects=case.effects or FLOW_EFFECTS, dt=dt,
                               precision=case.precision, material=case.material, **dict(case.scene_kw))
     effects = case.effects or MIX_EFFECTS

@@ -8,6 +8,7 @@ import dataclasses
 import jax
 import numpy as np
 import pytest
+from flow_checks import assert_conserved_and_bounded
 
 import jaxgran as jg
 from jaxgran import bed
@@ -32,15 +33,7 @@ def test_mass_conserved_and_evf_bounded_over_1e4_steps():
     t_end = 1e4 * scene.dt
     traj = jg.simulate(scene, params, t_end, t_end / 4, progress=False)
     assert int(traj.final.step) >= 10_000
-    m = np.asarray(traj.mechanics.m)
-    mass = m.sum(axis=(1, 2))
-    assert np.max(np.abs(mass / mass[0] - 1)) < 1e-12
-    evf, c = np.asarray(traj.evf), np.asarray(traj.conc)
-    assert evf.min() >= 0 and evf.max() <= 1 + 1e-6
-    assert c.min() >= -1e-12 and c.max() <= 1 + 1e-12
-    species = (m[:, None] * c).sum(axis=(2, 3))
-    assert np.max(np.abs(species / species[0] - 1)) < 1e-12
-    assert np.abs(np.asarray(traj.mechanics.vel[-1])).max() > 0.01  # the wall has set the bed moving
+    assert_conserved_and_bounded(traj)  # the wall has set the bed moving, too
 
 
 def test_column_collapse_resumed_equals_uninterrupted(tmp_path):

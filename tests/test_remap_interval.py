@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flow_checks import assert_conserved_and_bounded
 
 import jaxgran as jg
 from jaxgran.core.errors import InstabilityError, ParameterError
@@ -86,15 +87,9 @@ def test_conserves_material_and_species_and_flushes_at_every_save(tmp_path):
     scene = _drum(4)
     t_end = 1000 * scene.dt
     traj = jg.simulate(scene, PARAMS, t_end, t_end / 4, progress=False)
-    m, c = np.asarray(traj.mechanics.m), np.asarray(traj.conc)
-    mass = m.sum((1, 2))
-    species = (m[:, None] * c).sum((2, 3))
-    assert np.max(np.abs(mass / mass[0] - 1)) <= 1e-12
-    assert np.max(np.abs(species / species[0] - 1)) <= 1e-12
-    assert c.min() >= 0.0 and c.max() <= 1.0
+    assert_conserved_and_bounded(traj)
     final = traj.final.mechanics.remap
     assert int(final.steps) == 0 and float(final.time) == 0.0
-    assert np.abs(np.asarray(traj.mechanics.vel[-1])).max() > 0.01  # the bed moves
     out = str(tmp_path / "k4.h5")
     jg.simulate(scene, PARAMS, t_end / 2, t_end / 4, progress=False, out=out)
     resumed = jg.simulate(scene, PARAMS, t_end, t_end / 4, progress=False, out=out, resume=True)
@@ -120,18 +115,28 @@ def test_the_lag_is_first_order_in_k():
         assert 0.75 * lag <= diff[hi] / diff[lo] <= 1.25 * lag, diff
 
 
-def test_a_remap_interval_past_the_courant_limit_stops_the_run_by_name():
+def test_a_remap_interval_past_the_courant_limit_at_the_walls_is_refused_before_compiling():
     """A fast shear cell (plates at 0.66 m/s, dx 1 mm, E 1e6: Courant ~0.008 per step) with
-    k = 64 sums ~0.5 of a cell per remap, past Scheme.cfl = 0.25: the driver stops it and says
-    why, where k = 8 runs."""
+    k = 64 would sum ~0.5 of a cell per remap at the plates, past Scheme.cfl = 0.25: refused
+    before compiling, naming remap_every and the largest k allowed (32); k = 8 runs."""
     params = jg.Params(E=1e6, phi=25.0)
     scene = jg.scenes.shear_cell(effects=("mechanics", "convection"), params=params, precision="float64")
     fast = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=64))
-    with pytest.raises(InstabilityError, match="remap_every"):
+    with pytest.raises(ParameterError, match=r"remap_every = 64.*remap_every <= 32: .*scheme.cfl = 0.25"):
         jg.simulate(fast, params, 2000 * scene.dt, 500 * scene.dt, progress=False)
     ok = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=8))
     traj = jg.simulate(ok, params, 500 * scene.dt, 500 * scene.dt, progress=False)
     assert np.isfinite(np.asarray(traj.mechanics.vel)).all()
+
+
+def test_a_remap_interval_past_the_courant_limit_in_the_flow_stops_the_run_by_name():
+    """A collapsing column has no moving wall to refuse it by, but its front runs at ~0.5 m/s:
+    with k = 64 (dx 4 mm, E 1e6: ~0.45 of a cell per remap at that speed) the driver stops the
+    run at the save where the summed Courant number passed Scheme.cfl and names remap_every."""
+    scene = jg.scenes.column_collapse(width=0.02, height=0.04, length=0.1, dx=4e-3, precision="float64")
+    fast = dataclasses.replace(scene, motion=dataclasses.replace(scene.motion, remap_every=64))
+    with pytest.raises(InstabilityError, match="remap_every"):
+        jg.simulate(fast, jg.Params(phi=25.0), 0.15, 0.025, progress=False)
 
 
 @pytest.mark.heavy

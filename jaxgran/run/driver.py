@@ -108,7 +108,7 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
         if not bool(np.isfinite(np.asarray(value)).all()):
             raise InstabilityError(0, float(state.t), name, "non-finite in the initial state")
     scene.motion.check_params(params)
-    _check_body_speed(scene, state, params)
+    _check_body_speed(scene, state, params, dt)
     cap = scene.scheme.max_substeps
     step = ("" if math.isclose(dt, scene.dt, rel_tol=1e-9)
             else f"; the step is {dt:.4g} s, dt shortened to divide save_every")
@@ -129,15 +129,19 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
                 f"step, more than scheme.max_substeps = {cap} (lower dt or raise max_substeps{step})")
 
 
-def _check_body_speed(scene, state, params) -> None:
+def _check_body_speed(scene, state, params, dt: float) -> None:
     """Refuse a mechanics scene whose bodies' surfaces (nodes within a cell of them) move at
     t = 0 faster than :func:`_speed_limit`, half the elastic wave speed: the scaled stiffness
-    cannot carry a wall that fast (the run would stop at its first save with |v| above it)."""
+    cannot carry a wall that fast (the run would stop at its first save with |v| above it);
+    and a remap interval ``remap_every`` = k whose k steps of ``dt`` [s] at that surface speed
+    pass ``scheme.cfl`` of a cell (the material the bodies drag moves as fast: the run would
+    stop at its first save; a wall the bed slips on makes this refusal conservative)."""
     limit = _speed_limit(scene, params)
     bodies = getattr(scene.motion, "bodies", ())
     if not bodies or not math.isfinite(limit):
         return
     x = scene.grid.nodes(state.evf.dtype)
+    k, cfl = getattr(scene.motion, "remap_every", 1), scene.scheme.cfl
     for body in bodies:
         near = np.asarray(body.distance(x, state.t, params)) <= scene.grid.dx
         speed = np.linalg.norm(np.asarray(body.velocity(x, state.t, params)), axis=-1)
@@ -147,6 +151,12 @@ def _check_body_speed(scene, state, params) -> None:
             raise ParameterError("body speed", f"{fastest:.4g} m/s", f"a wall or blade surface speed <= "
                                  f"{limit:.4g} m/s, half the elastic wave speed at E = {E:.3g} Pa (slow "
                                  "the body: rpm, wall_speed; or raise E)")
+        courant = k * dt * fastest / scene.grid.dx
+        if k > 1 and courant > cfl:
+            most = max(1, math.floor(cfl * scene.grid.dx / (dt * fastest)))
+            raise ParameterError("remap_every", k, f"remap_every <= {most}: {k} steps of {dt:.4g} s at the "
+                                 f"bodies' surface speed {fastest:.4g} m/s move {courant:.3g} of a cell "
+                                 f"between remaps, past scheme.cfl = {cfl:g} (or a shorter dt)")
 
 
 def simulate(scene, params, t_end: float, save_every: float, *, chunk_saves: int | None = None,
