@@ -7,7 +7,8 @@ saves, NaN and sub-step checks, the saves copied to the host) against one compil
 The drum: drum40's calibrated flow (``experiments/calibrated_params.json``, 15 rpm, drum40's
 mass) on the drum of ``--preset``, first turned ``--seconds`` from rest (compiling both), then
 both ways from that state for ``--seconds`` of simulated time with a save every 0.05 s (the
-race's interval) and ``simulate``'s chunk of 10 saves, in interleaved rounds. Prints the best
+race's interval), ``simulate`` in 5 chunks (each a compiled call, checked and copied to the
+host), in interleaved rounds. Prints the best
 and median wall time of each and their ratio; the last line is one JSON object.
 """
 
