@@ -737,8 +737,9 @@ def run_only(exp, names, field_limiter, precision=None):
     records = [run_case(c, 0.1 if exp.quick else 1.0, field_limiter=field_limiter) for c in cases]
     print(table(records))
     for r in records:
-        print(f"{r.name}: {r.outcome}; max c - 1 = {r.c_max - 1 if r.c_max is not None else None}; "
-              f"species error {r.species_error:.2g}; {r.message[:300]}")
+        c_over = None if r.c_max is None else r.c_max - 1
+        species = "-" if r.species_error is None else f"{r.species_error:.2g}"
+        print(f"{r.name}: {r.outcome}; max c - 1 = {c_over}; species error {species}; {r.message[:300]}")
     exp.finish({"field_limiter": field_limiter, "precision": precision,
                 "records": [plain(vars(r)) for r in records]})
 

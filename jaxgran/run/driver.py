@@ -143,7 +143,7 @@ def _check_body_speed(scene, state, params, dt: float) -> None:
     x = scene.grid.nodes(state.evf.dtype)
     k, cfl = getattr(scene.motion, "remap_every", 1), scene.scheme.cfl
     for body in bodies:
-        near = np.asarray(body.distance(x, state.t, params)) <= scene.grid.dx
+        near = np.abs(np.asarray(body.distance(x, state.t, params))) <= scene.grid.dx  # either side
         speed = np.linalg.norm(np.asarray(body.velocity(x, state.t, params)), axis=-1)
         fastest = float(speed[near].max()) if near.any() else 0.0
         if fastest > limit:
