@@ -35,7 +35,7 @@ Cases and knobs (every combination is one point; ``--quick`` the smaller sets in
   last half as the DEM README defines it (``experiments/b1_drum.py`` ``flow_measures``). Knobs:
   dx 5 / 3.5 / 2.5 / 2 mm [5 / 3.5], the scaled stiffness E = 1e5 / 1e6 Pa (the step is 0.9 of
   its elastic limit) [1e5], float32 / float64 [float32], and at E = 1e5 Pa in float32 the remap
-  every k = 2 / 4 / 8 steps (``GranularMechanics.remap_every``; k = 1 elsewhere) [4], and the
+  every k = 2 / 4 / 8 steps (``GranularMechanics.remap_every``; k = 1 elsewhere) [none], and the
   step at safety 0.9 (0.81 dx / c_p, the presets' step; 0.45 elsewhere) with k = 1 and 4 [4]. Error:
   the RMS difference of the mean velocity against the DEM's 2.5 mm field over the DEM's RMS
   speed [-] (issue 11's measure);
@@ -256,7 +256,7 @@ def case_b1(quick: bool) -> tuple[list[dict], dict]:
               for prec in (("float32",) if quick else PRECISIONS)
               for dx in meshes]
     points += [b1_point(cal, dx, 1e5, "float32", period, m_dem, remap_every=k)
-               for k in ((4,) if quick else B1_REMAP_EVERY) for dx in meshes]
+               for k in (() if quick else B1_REMAP_EVERY) for dx in meshes]
     points += [b1_point(cal, dx, 1e5, "float32", period, m_dem, remap_every=k, safety=B1_SAFETY)
                for k in ((4,) if quick else (1, 4)) for dx in meshes]
     rows = [row for row, _ in points]
