@@ -87,7 +87,7 @@ def test_conserves_material_and_species_and_flushes_at_every_save(tmp_path):
     scene = _drum(4)
     t_end = 1000 * scene.dt
     traj = jg.simulate(scene, PARAMS, t_end, t_end / 4, progress=False)
-    assert_conserved_and_bounded(traj)
+    assert_conserved_and_bounded(traj, c_tol=0.0)  # c exactly in [0, 1]
     final = traj.final.mechanics.remap
     assert int(final.steps) == 0 and float(final.time) == 0.0
     out = str(tmp_path / "k4.h5")

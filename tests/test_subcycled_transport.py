@@ -73,7 +73,7 @@ def test_spinning_drum_conserves_species_and_keeps_c_bounded():
     params = jg.Params(E=E, rpm=15.0, phi=25.0, chi=0.1)
     t_end = 3000 * scene.dt
     traj = jg.simulate(scene, params, t_end, t_end / 3, progress=False)
-    assert_conserved_and_bounded(traj)
+    assert_conserved_and_bounded(traj, c_tol=0.0)  # c exactly in [0, 1]
     moves = int(traj.final.mechanics.conc_moves)
     assert 0 < moves < int(traj.final.step) / 3
 
