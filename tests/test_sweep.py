@@ -57,6 +57,22 @@ def test_a_combination_beyond_the_substep_cap_is_refused():
         jg.sweep(_scene(), jg.Params(), {"chj": [0.1]}, T_END, SAVE)
 
 
+
+def test_a_flow_sweep_gets_the_drivers_refusals_for_each_combination():
+    """A mechanics scene is not sub-stepped: a combination whose E puts the scene's step above
+    the elastic limit, or whose rpm moves the wall past scheme.cfl between remaps, is refused
+    before compiling, naming the combination (as jg.simulate refuses the single run)."""
+    params = jg.Params(E=1e5, phi=25.0, mu=0.3, rpm=15.0)
+    scene = jg.scenes.drum(dx=5e-3, effects=("mechanics", "convection"), params=params, safety=0.9,
+                           remap_every=4, precision="float64")
+    refusal = r"dt <= 0.0002645 s at \{'E': 200000.0\}: the mechanics step's limit"
+    with pytest.raises(jg.ParameterError, match=refusal):
+        jg.sweep(scene, params, {"E": [1e5, 2e5]}, 0.01, 0.01)
+    with pytest.raises(jg.ParameterError, match=r"remap_every <= \d.* \(at \{'rpm': 300.0\}\)"):
+        jg.sweep(scene, params, {"rpm": [15.0, 300.0]}, 0.01, 0.01)
+    with pytest.raises(jg.ParameterError, match="remap_every"):  # as the single run
+        jg.simulate(scene, params.replace(rpm=300.0), 0.01, 0.01, progress=False)
+
 SHARDED = textwrap.dedent("""
     import json
     import jax

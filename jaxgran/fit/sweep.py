@@ -24,7 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ..analysis import metrics
 from ..core.errors import ParameterError, require
 from ..core.params import Params
-from ..run.driver import plan, setup, simulate_pure
+from ..run.driver import check_body_speed, plan, setup, simulate_pure
 from ..run.step import stable_substeps
 
 MEMORY_BUDGET = 2**30  # bytes of saved fields a default batch may hold (all devices together)
@@ -77,6 +77,9 @@ def _batch(scene, params, names, t_end, save_every, outputs, values):
     return jax.vmap(lambda v: _run(scene, params, names, t_end, save_every, outputs, v))(values)
 
 
+_setup = jax.jit(setup, static_argnums=0)
+
+
 @partial(jax.jit, static_argnums=(0, 2))
 def _batch_stable_dt(scene, params, names, values):
     def one(v):
@@ -88,16 +91,22 @@ def _batch_stable_dt(scene, params, names, values):
 
 
 def _check_substeps(scene, params, names, columns, dt) -> None:
-    """Refuse a combination whose operators need more sub-steps than the scene's cap."""
+    """Refuse a combination whose operators need more sub-steps than the scene's cap, or, in a
+    flow scene, a step above the mechanics' elastic limit (it is not sub-stepped)."""
     cap = scene.scheme.max_substeps
     for effect, h in _batch_stable_dt(scene, params, names, columns).items():
         h = np.asarray(h, float)
         with np.errstate(divide="ignore", invalid="ignore"):
             need = np.where(h > 0, np.ceil(dt / h), np.inf)
-        bad = np.flatnonzero(~(need <= cap))
+        ok = dt <= h * (1 + 1e-9) if effect == "mechanics" else need <= cap
+        bad = np.flatnonzero(~ok)
         if bad.size:
             i = int(bad[0])
             combo = {n: float(c[i]) for n, c in zip(names, columns)}
+            if effect == "mechanics":
+                raise ParameterError("dt", dt, f"dt <= {h[i]:.4g} s at {combo}: the mechanics step's limit "
+                                     f"{scene.motion.safety:g} dx / c_p for every combination (lower dt, "
+                                     "or sweep E only up to the E the scene's step was sized for)")
             raise ParameterError(
                 "dt",
                 dt,
@@ -105,6 +114,22 @@ def _check_substeps(scene, params, names, columns, dt) -> None:
                 f"combination; {effect} needs {need[i]:g} at {combo} "
                 "(raise scheme.max_substeps or lower dt)",
             )
+
+
+def _check_bodies(scene, params, names, columns, dt) -> None:
+    """Each combination of a scene with moving bodies through the driver's refusals of its
+    params and of its bodies' speed (:func:`jaxgran.run.driver.check_body_speed`), the
+    refusal naming the combination."""
+    if not getattr(scene.motion, "bodies", ()):
+        return
+    for i in range(columns[0].size):
+        combo = {n: float(c[i]) for n, c in zip(names, columns)}
+        p = params.replace(**combo)
+        try:
+            scene.motion.check_params(p)
+            check_body_speed(scene, _setup(scene, p)[1], p, dt)
+        except ParameterError as err:
+            raise ParameterError(err.field, err.value, f"{err.allowed} (at {combo})") from None
 
 
 @lru_cache(maxsize=64)
@@ -172,6 +197,7 @@ def sweep(
     params.replace(**{n: c for n, c in zip(names, columns)})  # validate every value at once
     dtype = scene.dtype
     _check_substeps(scene, params, names, tuple(jnp.asarray(c, dtype) for c in columns), dt)
+    _check_bodies(scene, params, names, columns, dt)
 
     devices = list(devices) if devices is not None else jax.devices()
     n_dev = len(devices)

@@ -108,7 +108,7 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
         if not bool(np.isfinite(np.asarray(value)).all()):
             raise InstabilityError(0, float(state.t), name, "non-finite in the initial state")
     scene.motion.check_params(params)
-    _check_body_speed(scene, state, params, dt)
+    check_body_speed(scene, state, params, dt)
     cap = scene.scheme.max_substeps
     step = ("" if math.isclose(dt, scene.dt, rel_tol=1e-9)
             else f"; the step is {dt:.4g} s, dt shortened to divide save_every")
@@ -129,7 +129,7 @@ def check_stability(scene, state, params, kin, dt: float) -> None:
                 f"step, more than scheme.max_substeps = {cap} (lower dt or raise max_substeps{step})")
 
 
-def _check_body_speed(scene, state, params, dt: float) -> None:
+def check_body_speed(scene, state, params, dt: float) -> None:
     """Refuse a mechanics scene whose bodies' surfaces (nodes within a cell of them) move at
     t = 0 faster than :func:`_speed_limit`, half the elastic wave speed: the scaled stiffness
     cannot carry a wall that fast (the run would stop at its first save with |v| above it);

@@ -177,19 +177,26 @@ def unsteady_flow(traj, start: float, window: float, radius: float = float("inf"
     :func:`run`), each the running mean of the saves within ``window`` [s] centred on the
     interval's start (so the shear rate is coarse-grained in time as :func:`frozen_flow`'s,
     over a window much shorter than its half revolution). The last save has no interval."""
-    t = np.asarray(traj.t)
+    return flow_series(traj.t, traj.mechanics.vel, traj.evf, traj.scene.grid, start, window, radius, center)
+
+
+def flow_series(t, vel, evf, grid: Grid, start: float, window: float, radius: float = float("inf"),
+                center=(0.0, 0.0)) -> FrozenFlow:
+    """:func:`unsteady_flow` of saved arrays: save times ``t`` [s] ``(n,)``, nodal velocities
+    ``vel`` [m/s] ``(n, *grid.node_shape, 2)`` and ``evf`` ``(n, *grid.shape)`` (one run of a
+    :func:`jaxgran.sweep`'s outputs, say)."""
+    t = np.asarray(t)
     first = int(np.searchsorted(t, start - 1e-9 * max(abs(start), 1.0)))
     half = 0.5 * window + 1e-9 * window
     near = np.array([[float(abs(ti - tk) <= half) for ti in t] for tk in t[first:-1]])
-    w = jnp.asarray(near / near.sum(1, keepdims=True), traj.evf.dtype)
-    vel = jnp.tensordot(w, traj.mechanics.vel, axes=1)
-    evf = jnp.tensordot(w, traj.evf, axes=1)
-    grid = traj.scene.grid
+    w = jnp.asarray(near / near.sum(1, keepdims=True), jnp.asarray(evf).dtype)
+    vel = jnp.tensordot(w, jnp.asarray(vel), axes=1)
+    evf = jnp.tensordot(w, jnp.asarray(evf), axes=1)
     return FrozenFlow(vel, jax.vmap(lambda v: shear_rate(v, grid))(vel), evf, grid,
                       tuple(float(c) for c in center), float(radius))
 
 
-def _flow_at(flow: FrozenFlow, k) -> FrozenFlow:
+def flow_at(flow: FrozenFlow, k) -> FrozenFlow:
     """Snapshot ``k`` of a time-stacked flow (:func:`unsteady_flow`)."""
     return jax.tree_util.tree_map(lambda a: a[k], flow)
 
@@ -270,7 +277,7 @@ def run(pts, flow: FrozenFlow, key, dt: float, steps_per_save: int, n_saves: int
                 f"an unsteady flow of at least n_saves = {n_saves} snapshots")
 
     def save(p, k):
-        f = _flow_at(flow, k) if unsteady else flow
+        f = flow_at(flow, k) if unsteady else flow
 
         def one(p, s):
             xi = jax.random.normal(jax.random.fold_in(key, s), p.shape, p.dtype)
