@@ -4,7 +4,7 @@ Shows: drum40's drum (D = 0.07 m, colours left / right at rest) with the calibra
 and tracer chi of experiments/calibrated_params.json (mu(I) fitted to drum40, chi to its M(t))
 and a preset's numerics (``balanced``: dx 2.5 mm, float32, remap every 4 steps, the step at 0.9
 of its limit; ``--quick``: ``fast``, 5 mm), at 7.5 / 15 / 30 rpm x fill 0.3 / 0.4 / 0.5, from
-rest for 8 s (1 / 2 / 4 revolutions):
+rest for 16 s (2 / 4 / 8 revolutions):
 
 1. the flow of all nine drums in one ``jg.sweep`` call (one compiled, vmapped batch), its
    outputs the nodal velocity and evf of every 0.05 s save;
@@ -16,12 +16,14 @@ rest for 8 s (1 / 2 / 4 revolutions):
    the throughput ratio (each way with its one compilation), and their saved fields against
    the sweep's.
 
-M(t) on 5 mm bins as the DEM bins its grains (``binned_mixing_index``), against revolutions; the
-mixing rate k per revolution from a fit of M = M0 + N0 exp(-k t) (VALIDATION.md D) over the whole
-run. Figure: M against revolutions, one panel per fill.
+M(t) on 5 mm bins as the DEM bins its grains (``binned_mixing_index``), against revolutions, at
+1, 2, 4 and 8 revolutions, and the mean rate dM / d(revolution) over the first two (a line
+fitted to M against revolutions: within 16 s most runs are still far from their plateau, where
+the fit of M = M0 + N0 exp(-k t) of VALIDATION.md D is degenerate, k -> 0 with M0 -> infinity).
+Figure: M against revolutions, one panel per fill.
 
 Run:  python experiments/c1g_speed_fill_study.py [--quick] [--out DIR]
-(--quick: the ``fast`` preset, 2 s). Writes DIR/c1g/speed_fill.png and result.json; prints the
+(--quick: the ``fast`` preset, 4 s). Writes DIR/c1g/speed_fill.png and result.json; prints the
 table and, last, one JSON line.
 """
 
@@ -106,7 +108,7 @@ def mixing(scene, params, study, t_end: float) -> dict:
 def main():
     exp = start(__file__, __doc__)
     name = "fast" if exp.quick else "balanced"
-    t_end = 2.0 if exp.quick else 8.0
+    t_end = 4.0 if exp.quick else 16.0
     cal = json.loads(CALIBRATION.read_text())
     params = presets.preset(name).params(jg.Params(**cal["params"]).replace(rpm=15.0, fill=0.4))
     scene = jg.scenes.drum(diameter=DIAMETER, effects=("mechanics", "convection"), params=params,
@@ -115,16 +117,18 @@ def main():
     study, cost = flows(scene, params, t_end)
     curves = mixing(scene, params, study, t_end)
     rows = {}
-    heads = " ".join(f"{'M ' + str(r) + ' rev':>8}" for r in (1, 2, 4))
-    print(f"{'rpm':>5} {'fill':>5} {'tracers':>7} {heads} {'k 1/rev':>8} {'M0':>6}")
+    marks = (1, 2, 4, 8)
+    heads = " ".join(f"{'M ' + str(r) + ' rev':>8}" for r in marks)
+    print(f"{'rpm':>5} {'fill':>5} {'tracers':>7} {heads} {'dM/drev':>8}")
     for (rpm, fill), (t, M, n) in curves.items():
         revs = t * rpm / 60.0
-        m0, _, k = jg.metrics.fit_mixing_rate(t, M)
-        at = {r: float(np.interp(r, revs, M)) if r <= revs[-1] + 1e-9 else None for r in (1, 2, 4)}
+        at = {r: float(np.interp(r, revs, M)) if r <= revs[-1] + 1e-9 else None for r in marks}
+        first = revs <= min(2.0, revs[-1]) + 1e-9
+        rate = float(np.polyfit(revs[first], M[first], 1)[0])
         rows[f"{rpm:g} rpm, fill {fill:g}"] = {"rpm": rpm, "fill": fill, "tracers": n, "M_at_revolutions": at,
-                                               "k_per_rev": k * 60.0 / rpm, "M0": m0, "t_s": t, "M": M}
+                                               "dM_per_rev_first_two": rate, "t_s": t, "M": M}
         cells = " ".join(f"{v:>8.3f}" if v is not None else f"{'-':>8}" for v in at.values())
-        print(f"{rpm:>5g} {fill:>5g} {n:>7d} {cells} {k * 60.0 / rpm:>8.3f} {m0:>6.3f}")
+        print(f"{rpm:>5g} {fill:>5g} {n:>7d} {cells} {rate:>8.3f}")
     print(f"flow: one sweep {cost['sweep_s']:.1f} s, compilation included "
           f"({cost['sweep_drum_steps_per_s']:.0f} drum-steps/s) "
           f"against a loop of 9 single runs {cost['loop_s']:.1f} s "
@@ -146,7 +150,7 @@ def figure(exp, rows, name) -> None:
     for a, fill in zip(axes, FILLS):
         for rpm in RPMS:
             r = rows[f"{rpm:g} rpm, fill {fill:g}"]
-            a.plot(r["t_s"] * rpm / 60.0, r["M"], label=f"{rpm:g} rpm (k = {r['k_per_rev']:.2f} / rev)")
+            a.plot(r["t_s"] * rpm / 60.0, r["M"], label=f"{rpm:g} rpm")
         a.set(title=f"fill {fill:g}", xlabel="revolutions [-]")
         a.legend(fontsize=7)
     axes[0].set_ylabel("mixing index M (tracers, 5 mm bins) [-]")

@@ -19,10 +19,13 @@ circle's line in its frozen flow (the mean of its last half revolution), steady 
 
 Fits each length after the first half revolution with a line and with an exponential (least
 squares on the length and on its logarithm) and prints the R^2 of each: VALIDATION.md expects
-linear growth in the circle and exponential growth in the ellipse.
+linear growth in the circle and exponential growth in the ellipse. The non-circular drums' flow
+is periodic (half a turn for the ellipse, a quarter for the square), and their lengths swing
+within each period as the bed changes shape: their fits take the stroboscopic samples, one per
+period (:func:`strobe`); the circle's every save.
 
-Run:  python experiments/c2_drum_shapes.py [--quick] [--out DIR]
-(--quick: one revolution; full: four). Writes DIR/c2/<shape>.h5, interface.png, snapshots.png
+Run:  python experiments/c2_drum_shapes.py [--quick] [--out DIR] [--dx M] [--shapes S ...] [--revs N]
+(--quick: one revolution; full: eight). Writes DIR/c2/<shape>.h5, interface.png, snapshots.png
 and result.json; prints one row per shape and, last, one JSON line.
 """
 
@@ -103,7 +106,22 @@ def material_lines(scene, traj, circle: bool) -> dict:
     return out
 
 
-def measure(scene, params, traj, circle: bool) -> dict:
+def strobe(t, period: float | None) -> np.ndarray:
+    """Which save times ``t`` [s] to fit: those after the first half revolution (the start-up)
+    and, for a flow periodic in ``period`` [s] (None: steady), only those at whole periods
+    (stroboscopic samples, which skip the length's oscillation within a period)."""
+    t = np.asarray(t)
+    late = t >= 0.5 * 60.0 / RPM - 1e-9
+    if period is None:
+        return late
+    phase = np.abs(t / period - np.round(t / period))
+    return late & (phase < 1e-6)
+
+
+def measure(scene, params, traj, shape: str, aspect: float) -> dict:
+    circle = shape == "circle"
+    # a turning cross-section repeats itself after 1/2 turn (ellipse, rectangle) or 1/4 (square)
+    period = None if circle else 60.0 / RPM / (4 if shape == "square" and aspect == 1 else 2)
     grid, wall = scene.grid, scene.motion.bodies[0]
     x = grid.cell_centers(jnp.float64)
     t = np.asarray(traj.t)
@@ -122,10 +140,10 @@ def measure(scene, params, traj, circle: bool) -> dict:
     cells = np.asarray(jg.metrics.interface_cells(traj))
     n = np.asarray([interface_length(traj.conc[k, 0], traj.evf[k], grid) for k in range(len(t))])
     m = np.asarray(traj.mechanics.m).sum(axis=(1, 2))
-    late = t >= 0.5 * 60.0 / RPM  # after the first half revolution (the start-up)
+    late = strobe(t, period)
     lines = {}
     for label, hist in material_lines(scene, traj, circle).items():
-        keep = hist.t >= 0.5 * 60.0 / RPM
+        keep = strobe(hist.t, period)
         lines[label] = {"t_s": hist.t, "length_m": hist.length, "points": hist.points,
                         "truncated": hist.truncated, "final_line_m": hist.final,
                         **fits(hist.t[keep], hist.length[keep])}
@@ -136,17 +154,27 @@ def measure(scene, params, traj, circle: bool) -> dict:
             "material_line": lines}
 
 
+def flags(parser):
+    parser.add_argument("--dx", type=float, default=DX, help="cell size [m] (default 5e-3)")
+    parser.add_argument("--shapes", nargs="+", choices=[s for s, _ in SHAPES], default=None,
+                        help="only these cross-sections")
+    parser.add_argument("--revs", type=int, default=None, help="revolutions (default 8, --quick 1)")
+
+
 def main():
-    exp = start(__file__, __doc__)
-    revs = 1 if exp.quick else 4
+    exp = start(__file__, __doc__, flags)
+    revs = exp.args.revs or (1 if exp.quick else 8)
+    dx = exp.args.dx
     t_end = revs * 60.0 / RPM
     params = jg.Params(fill=0.4, E=1e5, rpm=RPM, phi=25.0, mu=0.3, rho=930.0, chi=0.0)
     rows, trajs = {}, {}
     for shape, aspect in SHAPES:
-        scene = jg.scenes.drum(diameter=DIAMETER, dx=DX, shape=shape, aspect=aspect,
+        if exp.args.shapes and shape not in exp.args.shapes:
+            continue
+        scene = jg.scenes.drum(diameter=DIAMETER, dx=dx, shape=shape, aspect=aspect,
                                effects=("mechanics", "convection"), precision=PRECISION, params=params)
         traj = exp.simulate(shape, scene, params, t_end, SAVE, h5=f"{shape}.h5")
-        rows[shape] = {"aspect": aspect, **measure(scene, params, traj, shape == "circle")}
+        rows[shape] = {"aspect": aspect, **measure(scene, params, traj, shape, aspect)}
         trajs[shape] = (scene, traj)
         r = rows[shape]
         log(f"[c2] {shape}: interface {1e3 * r['interface_length_m'][0]:.0f} -> "
@@ -159,7 +187,8 @@ def main():
               f"{1e3 * r['interface_length_m'][-1]:>8.1f} {r['interface_cells'][-1]:>9d} "
               f"{r['linear_r2']:>7.3f} {r['exponential_r2']:>7.3f} {r['exponential_rate_per_s']:>12.3f} "
               f"{r['M'][-1]:>6.3f} {100 * r['in_wall_fraction'].max():>9.2f} {r['mass_drift']:>10.1e}")
-    print("material line (no diffusion), after the first half revolution:")
+    print("material line (no diffusion), fitted after the first half revolution (stroboscopic samples of "
+          "the ellipse and square):")
     print(f"{'shape':>8} {'flow':>9} {'L0 mm':>6} {'L end mm':>9} {'points':>7} {'lin R2':>7} {'exp R2':>7} "
           f"{'exp rate 1/s':>12} {'slope mm/s':>10}")
     for shape, r in rows.items():
@@ -170,15 +199,15 @@ def main():
                   f"{line['exponential_rate_per_s']:>12.3f} {1e3 * line['linear_slope_m_per_s']:>10.1f}"
                   + (f"  (stopped at t = {line['t_s'][-1]:g} s: {line['points'][-1]} points)"
                      if line["truncated"] else ""))
-    figures(exp, rows, trajs)
+    figures(exp, rows, trajs, dx)
     for r in rows.values():  # the final polylines go to the figure, not to result.json
         for line in r["material_line"].values():
             line.pop("final_line_m")
-    exp.finish({"revolutions": revs, "dx_m": DX, "diameter_m": DIAMETER, "params": params.to_dict(),
+    exp.finish({"revolutions": revs, "dx_m": dx, "diameter_m": DIAMETER, "params": params.to_dict(),
                 "line_spacing_m": LINE_SPACING, "line_smooth_s": LINE_SMOOTH, "shapes": rows})
 
 
-def figures(exp, rows, trajs) -> None:
+def figures(exp, rows, trajs, dx) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -200,11 +229,11 @@ def figures(exp, rows, trajs) -> None:
     ax[2].set(xlabel="t [s]", ylabel="mixing index M [-]")
     ax[0].legend(fontsize=6)
     ax[1].legend(fontsize=7)
-    fig.suptitle(f"flow-solver drums, D = {DIAMETER * 1e3:.0f} mm, dx = {DX * 1e3:g} mm, chi = 0")
+    fig.suptitle(f"flow-solver drums, D = {DIAMETER * 1e3:.0f} mm, dx = {dx * 1e3:g} mm, chi = 0")
     fig.tight_layout()
     fig.savefig(exp.path("interface.png"), dpi=110)
-    fig, axes = plt.subplots(1, len(trajs), figsize=(4 * len(trajs), 4))
-    for a, (shape, (scene, traj)) in zip(axes, trajs.items()):
+    fig, axes = plt.subplots(1, len(trajs), figsize=(4 * len(trajs), 4), squeeze=False)
+    for a, (shape, (scene, traj)) in zip(axes[0], trajs.items()):
         lo = scene.grid.origin
         hi = [o + n for o, n in zip(lo, scene.grid.lengths)]
         img = np.where(np.asarray(traj.evf[-1]) > 0.5, np.asarray(traj.conc[-1, 0]), np.nan)

@@ -76,3 +76,18 @@ def test_3d_drum_inputs_refused_by_name():
         GranularMechanics(gravity=9.81, end_wall_axes=(2,))
     with pytest.raises(jg.ParameterError, match="end_wall_axes"):
         GranularMechanics(gravity=(0.0, -9.81), end_wall_axes=(2,))
+
+
+def test_axial_split_colours_the_near_half_of_the_drum_and_needs_3d():
+    """``split="axial"`` (C3's colour step): c = 1 in the planes z < length / 2, 0 beyond, the
+    same over every cross-section; a quasi-2D drum refuses it by name."""
+    scene = jg.scenes.drum(length=0.03, split="axial", **KW)
+    _, state = jg.run.driver.setup(scene, jg.Params(E=1e5))
+    c, evf = np.asarray(state.conc[0]), np.asarray(state.evf)
+    bed = evf > 0
+    np.testing.assert_allclose(c[..., :3][bed[..., :3]], 1.0, atol=1e-12)
+    np.testing.assert_allclose(c[..., 3:][bed[..., 3:]], 0.0, atol=1e-12)
+    with pytest.raises(jg.ParameterError, match="split = 'axial'.*3D drum"):
+        jg.scenes.drum(split="axial", **KW)
+    with pytest.raises(jg.ParameterError, match="split = 'axial'.*3D drum"):
+        jg.scenes.prescribed_drum(split="axial")

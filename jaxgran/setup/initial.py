@@ -108,7 +108,7 @@ class Split:
         return State.create(jnp.ones(grid.shape, dtype), ramp(x - self.at, grid.dx).astype(dtype))
 
 
-SPLITS = ("left_right", "top_bottom", "mixed", "random", "layered")
+SPLITS = ("left_right", "top_bottom", "mixed", "random", "layered", "axial")
 RANDOM_NOISE = 0.05  # half-width [-] of the seeded noise of the "random" colouring
 
 
@@ -148,8 +148,13 @@ def colouring(split: str, evf, grid: Grid, center, c0: float = 0.5, seed: int = 
     """Initial concentration of a drum bed ``evf`` [-] whose axis is at ``center`` [m]:
     ``"left_right"`` (c = 1 left of the axis), ``"top_bottom"`` (c = 1 above it), ``"mixed"``
     (c = ``c0``), ``"random"`` (a well-mixed bidisperse bed: ``c0`` plus uniform noise of
-    half-width :data:`RANDOM_NOISE`, drawn with ``seed``) or ``"layered"`` (c = 1 in the lower half
-    of the bed by volume, below a level line)."""
+    half-width :data:`RANDOM_NOISE`, drawn with ``seed``), ``"layered"`` (c = 1 in the lower half
+    of the bed by volume, below a level line) or, on a 3D grid, ``"axial"`` (c = 1 in the half of
+    the grid's length along z nearer its origin: a long drum's colour step)."""
+    if split == "axial":
+        require(grid.dim == 3, "split", split, "a 3D grid for the axial colour step")
+        z = grid.cell_centers(evf.dtype)[2]
+        return ramp(z - (grid.origin[2] + 0.5 * grid.lengths[2]), grid.dx)
     x, y = grid.cell_centers(evf.dtype)[:2]
     if split == "left_right":
         return ramp(x - center[0], grid.dx)

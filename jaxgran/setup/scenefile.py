@@ -104,8 +104,8 @@ FACTORY_KEYS = {
         "effects": Key("strs", "-",
                        "mechanics first, then convection and any of diffusion, percolation, "
                        "cahn_hilliard"),
-        "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom", "mixed", "random" '
-                     'or "layered"'),
+        "split": Key("str", "-", 'initial colouring: "left_right", "top_bottom", "mixed", "random", '
+                     '"layered" or (with length) "axial"'),
         "material": Key("str", "-", MATERIAL_CHOICES),
         "safety": Key("float", "-", "mechanics step limit as a fraction of dx / c_p, (0, 1]"),
         "hourglass": Key("float", "-", "viscous hourglass coefficient"),

@@ -173,6 +173,8 @@ def prescribed_drum(diameter: float = 0.07, dx: float = 1.5e-3,
             f"diameter / 46000 <= dx <= diameter / 12 = {diameter / 12:g} m")
     require(isinstance(effects, (tuple, list)), "effects", effects, "a tuple of effect names")
     r = 0.5 * diameter + dx
+    require(split != "axial" or length is not None, "split", split,
+            "a 3D drum (length) for the axial colour step, or a cross-section split")
     if length is None:
         grid = Grid.box([-r, -r], [r, r], dx)
     else:
@@ -265,9 +267,10 @@ def drum(diameter: float = 0.07, dx: float | None = None, effects=("mechanics", 
     ``params.mu_end`` (the cylinder's stays ``params.mu``; the bodies are the end walls, then
     the cylinder, also in ``MechanicsState.torque``); None: quasi-2D (no end walls).
     ``split``: the initial colours (:func:`jaxgran.setup.initial.colouring`; ``seed`` draws the
-    ``"random"`` one). ``mixture_friction``: the colours are a bidisperse bed's small
-    (``conc[0]``) and large species with their own friction (``GranularMechanics.mixture_friction``,
-    ``Params.phi_l``, ``mu_s_l``, ``mu_2_l``).
+    ``"random"`` one; ``"axial"``, a 3D drum's colour step at mid-length, C3).
+    ``mixture_friction``: the colours are a bidisperse bed's small (``conc[0]``) and large
+    species with their own friction (``GranularMechanics.mixture_friction``, ``Params.phi_l``,
+    ``mu_s_l``, ``mu_2_l``).
 
     The default remap carries the material fraction with superbee and a THINC surface
     (:func:`_flow_scheme`) and the fields with van Leer (``GranularMechanics.field_limiter``;
@@ -304,6 +307,8 @@ def drum(diameter: float = 0.07, dx: float | None = None, effects=("mechanics", 
     require(length is None or (shape == "circle" and is_number(length) and 4 * dx <= length
                                and (diameter / dx + 4) ** 2 * length / dx < 2**31), "length", length,
             f"None (quasi-2D) or a circular drum's length >= 4 dx = {4 * dx:g} m, and under 2^31 cells")
+    require(split != "axial" or length is not None, "split", split,
+            "a 3D drum (length) for the axial colour step, or a cross-section split")
     interior, circumradius = drum_interior(shape, diameter, aspect)
     r = circumradius + 2 * dx
     circle = shape == "circle"
