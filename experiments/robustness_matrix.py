@@ -769,10 +769,10 @@ def main():
         if case.name in done:
             records.append(done[case.name])
             continue
-        if records and case.kind != records[-1].kind:
-            # one process compiles every case: drop the previous base's executables, or their
-            # memory maps run out (LLVM "Cannot allocate memory" at the 53rd case)
-            jax.clear_caches()
+        # one process compiles every case: drop the previous cases' executables, or their
+        # memory maps run out (LLVM "Cannot allocate memory": at the 53rd case, and with the
+        # caches dropped only between bases, at the 75th, within the mechanics base)
+        jax.clear_caches()
         rec = run_case(case, fraction)
         records.append(rec)
         with journal.open("a") as f:
