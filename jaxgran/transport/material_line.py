@@ -6,8 +6,8 @@ L / dx nodes. On the meshes a drum runs on, the remap's numerical diffusion smea
 thinner than a few cells and the count saturates; a material line has no diffusion, so it
 shows the flow's own stretching: a steady 2D flow stretches lines at most linearly in time (its
 streamlines are closed, and a line winds around them), a time-periodic one with chaotic regions
-exponentially (Ottino 1989, *The kinematics of mixing*; Khakhar, McCarthy & Ottino 1999 for
-non-circular drums).
+exponentially (Ottino 1989, *The kinematics of mixing*; Khakhar, McCarthy, Gilchrist & Ottino
+1999, Chaos 9, 195, for circular, elliptical and square tumblers).
 
 The line is a polyline of points, carried by the same advection as the tracers
 (:func:`jaxgran.analysis.tracers.rk4_step` through a :class:`FrozenFlow`, mirrored back into the
