@@ -25,6 +25,7 @@ within each period as the bed changes shape: their fits take the stroboscopic sa
 period (:func:`strobe`); the circle's every save.
 
 Run:  python experiments/c2_drum_shapes.py [--quick] [--out DIR] [--dx M] [--shapes S ...] [--revs N]
+      [--fill F]
 (--quick: one revolution; full: eight). Writes DIR/c2/<shape>.h5, interface.png, snapshots.png
 and result.json; prints one row per shape and, last, one JSON line.
 """
@@ -159,6 +160,7 @@ def flags(parser):
     parser.add_argument("--shapes", nargs="+", choices=[s for s, _ in SHAPES], default=None,
                         help="only these cross-sections")
     parser.add_argument("--revs", type=int, default=None, help="revolutions (default 8, --quick 1)")
+    parser.add_argument("--fill", type=float, default=0.4, help="fill fraction (default 0.4)")
 
 
 def main():
@@ -166,7 +168,7 @@ def main():
     revs = exp.args.revs or (1 if exp.quick else 8)
     dx = exp.args.dx
     t_end = revs * 60.0 / RPM
-    params = jg.Params(fill=0.4, E=1e5, rpm=RPM, phi=25.0, mu=0.3, rho=930.0, chi=0.0)
+    params = jg.Params(fill=exp.args.fill, E=1e5, rpm=RPM, phi=25.0, mu=0.3, rho=930.0, chi=0.0)
     rows, trajs = {}, {}
     for shape, aspect in SHAPES:
         if exp.args.shapes and shape not in exp.args.shapes:
