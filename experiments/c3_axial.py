@@ -8,7 +8,7 @@ as its mean over the next half revolution (predict_drum.frozen), at 7.5, 15 and 
 layer's D_F and its share V_F / V (layer_share: cells above 1/10 of the largest shear rate);
 then the 1D axial problem (jg.scenes.axial_drum, L = 0.4 m, dx = 1 mm, float64) from a colour
 step at the middle over 120 s, against the erfc answer (largest difference) and with D read
-back from the profile. The full 3D check on a short drum waits for the 3D drum (issue 15).
+back from the profile. The full 3D check on a short drum: c3b_axial_3d.py.
 
 Run:  python experiments/c3_axial.py [--quick] [--out DIR]
 (--quick: 15 rpm, fill 0.4 only, on a 5 mm flow mesh: a smoke test, not the calibrated setting.)
