@@ -11,9 +11,10 @@ I(t) at every 0.1 s save and the final fields), and the same runs as a loop of s
 the throughput ratio (each way with its one compilation).
 
 Per drum: the plateau (the mean I over the last revolution), the time to reach half of it from
-the start, the surface angle of the final bed (``jg.bed.repose_angle`` on the chord's middle
-60 %) and the small species' share in the bed's core (full cells within a quarter radius of the
-bed's centre of mass).
+the start (interpolated linearly between the saves around the first crossing), the surface
+angle of the final bed (``jg.bed.repose_angle`` on the chord's middle 60 %) and the small
+species' share in the bed's core (full cells within a quarter radius of the bed's centre of
+mass).
 
 Run:  python experiments/c4b_phi_study.py [--quick] [--out DIR]
 (--quick: half a revolution.) Writes DIR/c4b/phi_study.png and result.json; prints the table and,
@@ -68,7 +69,8 @@ def main():
         last = t >= t[-1] - min(1.0, revs) * 60.0 / RPM - 1e-9
         plateau = float(seg[last].mean())
         half = seg[0] + 0.5 * (plateau - seg[0])
-        t_half = float(t[np.argmax(seg >= half)])
+        k = int(np.argmax(seg >= half))  # the first save at or past half the plateau
+        t_half = float(np.interp(half, seg[k - 1:k + 1], t[k - 1:k + 1])) if k > 0 else float(t[0])
         evf, c = np.asarray(study["evf"][i], float), np.asarray(study["c"][i], float)
         angle = float(jg.bed.repose_angle(jax.numpy.asarray(evf), scene.grid, (-0.3 * R, 0.3 * R)))
         core, _ = bed_shares(evf[None], c[None], scene.grid, 0.25 * R)
